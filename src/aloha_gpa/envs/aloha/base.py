@@ -1,0 +1,154 @@
+"""What both ALOHA tasks share: reset, action handling, observations and reward bookkeeping.
+
+A concrete task (one file each) says only what differs: where its objects start, which contacts
+make each reward stage, and what its strict success requires.
+"""
+
+from __future__ import annotations
+
+import abc
+import collections
+from dataclasses import dataclass
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from aloha_gpa.constants import MAX_REWARD, STRICT_HOLD_S
+from aloha_gpa.envs.aloha.control import make_controller
+from aloha_gpa.envs.physics import AlohaPhysics
+from aloha_gpa.envs.rendering import CameraRig, RenderConfig
+
+Contacts = set[frozenset[str]]
+
+
+def pair(geom_a: str, geom_b: str) -> frozenset[str]:
+    """An unordered contact pair, as :meth:`AlohaPhysics.contact_pairs` reports them."""
+    return frozenset((geom_a, geom_b))
+
+
+@dataclass
+class EpisodeProgress:
+    """Reward bookkeeping of the running episode.
+
+    Attributes:
+        stage: reward stage (0..4) of the latest step; 0 at reset.
+        max_stage: the highest stage reached so far; legacy success is ``max_stage == 4``.
+        strict_steps: consecutive steps (up to now) on which the strict condition held.
+        strict_success: whether the strict condition has held for ``STRICT_HOLD_S`` at some point.
+    """
+
+    stage: int = 0
+    max_stage: int = 0
+    strict_steps: int = 0
+    strict_success: bool = False
+
+    @property
+    def success(self) -> bool:
+        """ACT's success rule: the episode reached the last reward stage."""
+        return self.max_stage == MAX_REWARD
+
+
+class AlohaTask(base.Task):
+    """A bimanual ViperX task in joint-space (``mode="joint"``) or end-effector (``"ee"``) control.
+
+    Object poses come from the task's own RNG (``self.random``), so a seed fixes the episode.
+    """
+
+    name: str = ""
+
+    def __init__(
+        self,
+        *,
+        mode: str,
+        control_hz: int,
+        cameras: tuple[str, ...],
+        image_size: tuple[int, int],
+        render: RenderConfig,
+        random: int | np.random.RandomState | None = None,
+    ) -> None:
+        super().__init__(random=random)
+        self.mode = mode
+        self.control_hz = control_hz
+        self.cameras = cameras
+        self.image_size = image_size
+        self.render_config = render
+        self.controller = make_controller(mode, control_hz)
+        self.strict_hold_steps = round(STRICT_HOLD_S * control_hz)
+        self.progress = EpisodeProgress()
+        self._rig: CameraRig | None = None
+
+    # --- what each task defines -------------------------------------------------------------
+    @abc.abstractmethod
+    def sample_env_state(self) -> np.ndarray:
+        """Initial qpos of the task's free objects, drawn from ``self.random``."""
+
+    @abc.abstractmethod
+    def stage(self, contacts: Contacts) -> int:
+        """Reward stage 0..4 of a set of contact pairs."""
+
+    @abc.abstractmethod
+    def strict_condition(self, contacts: Contacts) -> bool:
+        """Whether this step satisfies the task's strict-success condition."""
+
+    # --- dm_control Task interface ----------------------------------------------------------
+    def initialize_episode(self, physics: AlohaPhysics) -> None:
+        """Robot to its start pose, objects to freshly drawn poses, progress cleared."""
+        self.controller.reset(physics)
+        physics.set_env_state(self.sample_env_state())
+        self.progress = EpisodeProgress()
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: AlohaPhysics) -> specs.BoundedArray:
+        low, high = self.controller.bounds(physics)
+        return specs.BoundedArray(low.shape, np.float64, low, high, name="action")
+
+    def before_step(self, action: np.ndarray, physics: AlohaPhysics) -> None:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (self.controller.action_size,):
+            raise ValueError(
+                f"action: expected shape ({self.controller.action_size},) in {self.mode} mode, "
+                f"got {action.shape}"
+            )
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action: expected finite values, got {action}")
+        self.controller.apply(action, physics)
+
+    def after_step(self, physics: AlohaPhysics) -> None:
+        contacts = physics.contact_pairs()
+        progress = self.progress
+        progress.stage = self.stage(contacts)
+        progress.max_stage = max(progress.max_stage, progress.stage)
+        progress.strict_steps = progress.strict_steps + 1 if self.strict_condition(contacts) else 0
+        if progress.strict_steps >= self.strict_hold_steps:
+            progress.strict_success = True
+
+    def get_reward(self, physics: AlohaPhysics) -> float:
+        return float(self.progress.stage)
+
+    def get_observation(self, physics: AlohaPhysics) -> collections.OrderedDict:
+        observation = collections.OrderedDict()
+        observation["qpos"] = physics.qpos()
+        observation["qvel"] = physics.qvel()
+        observation["env_state"] = physics.env_state()
+        observation["images"] = self.camera_rig(physics).render(physics.data.ptr)
+        observation.update(self.controller.observe(physics))
+        return observation
+
+    def camera_rig(self, physics: AlohaPhysics) -> CameraRig:
+        """The rig that renders this task's cameras (created once)."""
+        if self._rig is None:
+            self._rig = CameraRig(physics.model.ptr, self.cameras, self.image_size, self.render_config)
+        return self._rig
+
+
+def make_environment(physics: AlohaPhysics, task: AlohaTask, duration_s: float) -> control.Environment:
+    """Wrap ``task`` in a dm_control Environment stepping at ``task.control_hz``."""
+    return control.Environment(
+        physics,
+        task,
+        time_limit=duration_s,
+        control_timestep=1.0 / task.control_hz,
+        flat_observation=False,
+    )
