@@ -1,9 +1,11 @@
-"""``make demo``: a short tour of the ALOHA environments on the embedded defaults.
+"""``make demo``: a short tour of the library on the embedded defaults.
 
 For each task it picks the objects up in the end-effector scene (ACT's pick orientation, act2023
 physics), reports the reward stage reached, times the joint-space env with the top camera at
-480x640, and saves one top-camera frame per task under ``outputs/demo/``. Later issues extend
-this into the full generate -> train -> evaluate loop.
+480x640, and saves one top-camera frame per task under ``outputs/demo/``. Then it records two
+small scripted demonstrations per task (120x160, fast rendering) into ``outputs/demo/<task>``
+and prints their summary, as ``aloha-gpa inspect`` does. Later issues extend this into the full
+generate -> train -> evaluate loop.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import numpy as np
 from PIL import Image
 
 from aloha_gpa import envs
+from aloha_gpa.cli import main as cli
+from aloha_gpa.data.generate import GenerateConfig, generate
 from aloha_gpa.envs.motion import MocapDriver
 
 PICKS = {  # task -> ({arm: env_state slice of the object it picks}, pick depth below its centre)
@@ -63,6 +67,17 @@ def main() -> None:
         temporary.replace(frame)
         print(f"{task:<14} {stage:>22} {joint_steps_per_second(task):>32.1f}  {frame}")
     print("gymnasium ids:", ", ".join(envs.GYM_IDS.values()))
+
+    folders = []
+    for task in envs.ALL_TASKS:
+        folder = args.out / task
+        config = GenerateConfig(
+            task=task, out=folder, episodes=2, image_size=(120, 160), fast_render=True, seed=args.seed
+        )
+        generate(config)
+        folders.append(str(folder))
+    print("\nrecorded demonstrations (aloha-gpa inspect):")
+    cli(["inspect", *folders])
 
 
 if __name__ == "__main__":

@@ -79,3 +79,17 @@ def test_importing_the_package_selects_egl():
     code = "import os, aloha_gpa; print(os.environ['MUJOCO_GL'])"
     result = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True)
     assert result.stdout.strip() == "egl", result.stderr
+
+
+def test_rendering_then_torch_compilers_do_not_crash():
+    """Mesa's EGL (system LLVM) followed by triton (bundled LLVM) used to segfault."""
+    code = (
+        "import aloha_gpa\n"
+        "from aloha_gpa import envs\n"
+        "envs.load('transfer_cube', image_size=(8, 8)).reset()\n"
+        "import torchvision.ops, torch._dynamo\n"
+        "print('ok')\n"
+    )
+    environment = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    result = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True)
+    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stderr[-2000:]

@@ -77,6 +77,7 @@ class AlohaTask(base.Task):
         self.controller = make_controller(mode, control_hz)
         self.strict_hold_steps = round(STRICT_HOLD_S * control_hz)
         self.progress = EpisodeProgress()
+        self.initial_env_state: np.ndarray | None = None  # the objects' qpos at the last reset
         self._rig: CameraRig | None = None
 
     # --- what each task defines -------------------------------------------------------------
@@ -96,7 +97,8 @@ class AlohaTask(base.Task):
     def initialize_episode(self, physics: AlohaPhysics) -> None:
         """Robot to its start pose, objects to freshly drawn poses, progress cleared."""
         self.controller.reset(physics)
-        physics.set_env_state(self.sample_env_state())
+        self.initial_env_state = self.sample_env_state()
+        physics.set_env_state(self.initial_env_state)
         self.progress = EpisodeProgress()
         super().initialize_episode(physics)
 

@@ -1,0 +1,151 @@
+"""torch datasets for policy training (action chunks) and for grasp-detector pretraining."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from aloha_gpa.constants import ARMS
+from aloha_gpa.data.episode import read_episode
+from aloha_gpa.data.frames import DEFAULT_MEMORY_BUDGET, FrameStore
+from aloha_gpa.data.grasps import POSE_SIZE, GripperKinematics, grasp_events
+
+
+def split_episodes(
+    paths: Sequence[str | os.PathLike], *, val_fraction: float = 0.2, seed: int = 0
+) -> tuple[list[Path], list[Path]]:
+    """Seeded episode-level split into (train, val); both non-empty when there are >= 2 episodes."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction: expected a value in [0, 1), got {val_fraction}")
+    paths = sorted(Path(p) for p in paths)
+    if not paths:
+        raise ValueError("paths: expected at least one episode file")
+    order = np.random.default_rng(seed).permutation(len(paths))
+    n_val = min(max(round(val_fraction * len(paths)), int(val_fraction > 0)), len(paths) - 1)
+    val = sorted(paths[i] for i in order[:n_val])
+    train = sorted(paths[i] for i in order[n_val:])
+    return train, val
+
+
+class DemoDataset(Dataset):
+    """Every step of every episode as a training item for chunked-action policies.
+
+    An item is a dict: ``images`` (n_cameras, 3, h, w) uint8 (kept uint8 until the model),
+    ``qpos`` (14,) float32 at step t, ``action`` (chunk_size, 14) float32 for steps
+    t .. t+chunk_size-1, zero beyond the episode's end, ``is_pad`` (chunk_size,) bool marking
+    those padded entries, and ``episode`` / ``t`` indices.
+
+    Args:
+        paths: episode files.
+        chunk_size: actions per item (ACT's k).
+        cameras: cameras per item, in this order.
+        image_size: (h, w) to resize frames to; ``None`` keeps the recorded size.
+        in_memory: force the frame strategy; ``None`` decides by ``memory_budget`` (see ``describe()``).
+    """
+
+    def __init__(
+        self,
+        paths: Sequence[str | os.PathLike],
+        *,
+        chunk_size: int,
+        cameras: Sequence[str] = ("top",),
+        image_size: tuple[int, int] | None = None,
+        in_memory: bool | None = None,
+        memory_budget: int = DEFAULT_MEMORY_BUDGET,
+    ) -> None:
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size: expected >= 1, got {chunk_size}")
+        self.chunk_size = chunk_size
+        self.frames = FrameStore(
+            paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
+        )
+        episodes = [read_episode(p, cameras=()) for p in self.frames.paths]
+        self.qpos = [torch.from_numpy(e.qpos.astype(np.float32)) for e in episodes]
+        self.actions = [torch.from_numpy(e.action.astype(np.float32)) for e in episodes]
+        self.index = [(e, t) for e, length in enumerate(self.frames.lengths) for t in range(length)]
+
+    def describe(self) -> str:
+        """How the frames are held and how much memory they take."""
+        return self.frames.describe()
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        episode, t = self.index[item]
+        actions = self.actions[episode][t : t + self.chunk_size]
+        valid = len(actions)
+        chunk = torch.zeros(self.chunk_size, actions.shape[1])
+        chunk[:valid] = actions
+        is_pad = torch.arange(self.chunk_size) >= valid
+        return {
+            "images": self.frames.frame(episode, t),
+            "qpos": self.qpos[episode][t],
+            "action": chunk,
+            "is_pad": is_pad,
+            "episode": torch.tensor(episode),
+            "t": torch.tensor(t),
+        }
+
+
+class GraspDataset(Dataset):
+    """Frames before each arm's grasp, labelled with the gripper pose at that grasp.
+
+    For frame t, arm a's label is the gripper pose (position + 6-D rotation) at a's first grasp
+    event at or after t, with ``valid[a]`` true; when a has no later grasp the label is zero and
+    ``valid[a]`` false. Frames after every arm's last grasp carry no label and are left out.
+    Items: ``images`` (n_cameras, 3, h, w) uint8, ``pose`` (2, 9) float32 (left, right),
+    ``valid`` (2,) bool.
+    """
+
+    def __init__(
+        self,
+        paths: Sequence[str | os.PathLike],
+        *,
+        cameras: Sequence[str] = ("top",),
+        image_size: tuple[int, int] | None = None,
+        in_memory: bool | None = None,
+        memory_budget: int = DEFAULT_MEMORY_BUDGET,
+    ) -> None:
+        self.frames = FrameStore(
+            paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
+        )
+        kinematics = GripperKinematics()
+        self.items: list[tuple[int, int, torch.Tensor, torch.Tensor]] = []
+        for episode_index, path in enumerate(self.frames.paths):
+            episode = read_episode(path, cameras=())
+            events = episode.info.grasp_steps if episode.info is not None else grasp_events(episode.action)
+            poses = kinematics.event_poses(episode.qpos, events)
+            self.items.extend(self._label_frames(episode_index, len(episode), events, poses))
+
+    @staticmethod
+    def _label_frames(
+        episode: int, length: int, events: dict[str, np.ndarray], poses: dict[str, np.ndarray]
+    ) -> Iterator[tuple[int, int, torch.Tensor, torch.Tensor]]:
+        """(episode, t, pose (2, 9), valid (2,)) for every frame up to the last grasp."""
+        last = max((int(steps[-1]) for steps in events.values() if len(steps)), default=-1)
+        for t in range(min(last + 1, length)):
+            pose = torch.zeros(len(ARMS), POSE_SIZE)
+            valid = torch.zeros(len(ARMS), dtype=torch.bool)
+            for a, arm in enumerate(ARMS):
+                later = np.flatnonzero(events[arm] >= t)
+                if len(later):
+                    pose[a] = torch.from_numpy(poses[arm][later[0]].astype(np.float32))
+                    valid[a] = True
+            yield episode, t, pose, valid
+
+    def describe(self) -> str:
+        """How many labelled frames, and how the frames are held."""
+        return f"{len(self.items)} labelled frames; {self.frames.describe()}"
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        episode, t, pose, valid = self.items[item]
+        return {"images": self.frames.frame(episode, t), "pose": pose, "valid": valid}

@@ -1,0 +1,241 @@
+"""Reading and writing one episode file, with validation that names the file and the field."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from aloha_gpa.data import schema
+
+
+class EpisodeFormatError(ValueError):
+    """An episode file is missing, unreadable or does not follow :mod:`aloha_gpa.data.schema`."""
+
+
+@dataclass
+class EpisodeInfo:
+    """Our metadata of an episode (absent from files written by ACT's recorder)."""
+
+    task: str
+    control_hz: int
+    seed: int
+    physics: str
+    initial_env_state: np.ndarray
+    success: bool
+    strict_success: bool
+    max_reward: int
+    grasp_steps: dict[str, np.ndarray] = field(default_factory=dict)
+    schema_version: int = schema.SCHEMA_VERSION
+
+
+@dataclass
+class Episode:
+    """One demonstration: per-step arrays and, for files we wrote, their metadata."""
+
+    qpos: np.ndarray
+    qvel: np.ndarray
+    action: np.ndarray
+    images: dict[str, np.ndarray]
+    reward: np.ndarray | None = None
+    info: EpisodeInfo | None = None
+    sim: bool = True
+
+    def __len__(self) -> int:
+        return len(self.action)
+
+
+@dataclass(frozen=True)
+class EpisodeSummary:
+    """What a file holds, read without loading the arrays."""
+
+    path: Path
+    length: int
+    cameras: tuple[str, ...]
+    image_size: tuple[int, int] | None
+    info: EpisodeInfo | None
+
+
+def _fail(path: Path, key: str, expected: str, found: str) -> EpisodeFormatError:
+    return EpisodeFormatError(f"{path}: {key}: expected {expected}, found {found}")
+
+
+def _open(path: Path) -> h5py.File:
+    if not path.exists():
+        raise EpisodeFormatError(f"{path}: file not found")
+    if not h5py.is_hdf5(path):
+        raise EpisodeFormatError(f"{path}: not an HDF5 file (no HDF5 signature)")
+    try:
+        return h5py.File(path, "r")
+    except OSError as error:
+        raise EpisodeFormatError(f"{path}: unreadable HDF5 file (truncated or corrupt: {error})") from None
+
+
+def _dataset(file: h5py.File, path: Path, key: str) -> h5py.Dataset:
+    if key not in file:
+        raise _fail(path, key, "a dataset", "nothing (missing key)")
+    item = file[key]
+    if not isinstance(item, h5py.Dataset):
+        raise _fail(path, key, "a dataset", "a group")
+    return item
+
+
+DTYPE_CHECKS = {
+    "float": (lambda dtype: dtype.kind == "f", "float32 or float64"),
+    "uint8": (lambda dtype: dtype == np.uint8, "uint8"),
+    "integer": (lambda dtype: dtype.kind in "iu", "an integer dtype"),
+}
+
+
+def _check(path: Path, item: h5py.Dataset, spec: schema.DatasetSpec, key: str, length: int | None) -> int:
+    """Check one dataset's dtype, shape and length against ``spec``; returns its length."""
+    accepts, dtype_name = DTYPE_CHECKS[spec.dtype]
+    if not accepts(item.dtype):
+        raise _fail(path, key, f"{dtype_name} values", str(item.dtype))
+    fixed = spec.shape[1:]
+    if len(item.shape) != len(spec.shape) or any(
+        size is not None and size != actual for size, actual in zip(fixed, item.shape[1:], strict=True)
+    ):
+        wanted = ", ".join(["T", *("*" if size is None else str(size) for size in fixed)])
+        raise _fail(path, key, f"shape ({wanted})", str(item.shape))
+    if length is not None and item.shape[0] != length:
+        raise _fail(path, key, f"episode length {length} (as {schema.ACTION})", f"length {item.shape[0]}")
+    return item.shape[0]
+
+
+def _validate(file: h5py.File, path: Path) -> tuple[int, tuple[str, ...], tuple[int, int] | None]:
+    """Check every dataset's presence, dtype, shape and length; returns (T, cameras, (H, W))."""
+    spec = schema.ACTION_SPEC
+    length = _check(path, _dataset(file, path, spec.key), spec, spec.key, None)
+    for spec in schema.STEP_SPECS:
+        if spec.required or spec.key in file:
+            _check(path, _dataset(file, path, spec.key), spec, spec.key, length)
+    if schema.IMAGES not in file:
+        raise _fail(path, schema.IMAGES, "a group of camera images", "nothing (missing key)")
+    cameras = tuple(file[schema.IMAGES])
+    size = None
+    for camera in cameras:
+        key = f"{schema.IMAGES}/{camera}"
+        item = _dataset(file, path, key)
+        _check(path, item, schema.IMAGE_SPEC, key, length)
+        if size is not None and item.shape[1:3] != size:
+            raise _fail(path, key, f"image size {size} (as the other cameras)", str(item.shape[1:3]))
+        size = item.shape[1:3]
+    return length, cameras, size
+
+
+def _read_info(file: h5py.File, path: Path) -> EpisodeInfo | None:
+    attrs = file.attrs
+    present = [key for key in schema.OUR_ATTRS if key in attrs]
+    if not present:
+        return None
+    missing = [key for key in schema.OUR_ATTRS if key not in attrs]
+    if missing:
+        raise _fail(path, f"attrs[{missing[0]!r}]", "our metadata attribute", "nothing (missing key)")
+    version = int(attrs[schema.ATTR_SCHEMA_VERSION])
+    if version > schema.SCHEMA_VERSION:
+        raise _fail(path, "attrs['schema_version']", f"<= {schema.SCHEMA_VERSION}", str(version))
+    return EpisodeInfo(
+        task=str(attrs[schema.ATTR_TASK]),
+        control_hz=int(attrs[schema.ATTR_CONTROL_HZ]),
+        seed=int(attrs[schema.ATTR_SEED]),
+        physics=str(attrs[schema.ATTR_PHYSICS]),
+        initial_env_state=np.asarray(attrs[schema.ATTR_INITIAL_ENV_STATE], dtype=np.float64),
+        success=bool(attrs[schema.ATTR_SUCCESS]),
+        strict_success=bool(attrs[schema.ATTR_STRICT_SUCCESS]),
+        max_reward=int(attrs[schema.ATTR_MAX_REWARD]),
+        grasp_steps={
+            arm: np.asarray(attrs[key], dtype=np.int64) for arm, key in schema.ATTR_GRASP_STEPS.items()
+        },
+        schema_version=version,
+    )
+
+
+def summarize_episode(path: str | os.PathLike) -> EpisodeSummary:
+    """Validate a file's layout and read its metadata, without loading the arrays."""
+    path = Path(path)
+    with _open(path) as file:
+        length, cameras, size = _validate(file, path)
+        return EpisodeSummary(path, length, cameras, size, _read_info(file, path))
+
+
+def read_episode(path: str | os.PathLike, *, cameras: tuple[str, ...] | None = None) -> Episode:
+    """Read and validate an episode file.
+
+    Args:
+        path: the ``.hdf5`` file (ours or ACT's).
+        cameras: which cameras' images to load; ``None`` loads all, ``()`` none.
+    """
+    path = Path(path)
+    with _open(path) as file:
+        _, available, _ = _validate(file, path)
+        wanted = available if cameras is None else tuple(cameras)
+        for camera in wanted:
+            if camera not in available:
+                raise _fail(
+                    path, f"{schema.IMAGES}/{camera}", "a camera in the file", f"only {list(available)}"
+                )
+        try:
+            return Episode(
+                qpos=file[schema.QPOS][()],
+                qvel=file[schema.QVEL][()],
+                action=file[schema.ACTION][()],
+                images={camera: file[f"{schema.IMAGES}/{camera}"][()] for camera in wanted},
+                reward=file[schema.REWARD][()] if schema.REWARD in file else None,
+                info=_read_info(file, path),
+                sim=bool(file.attrs.get(schema.ATTR_SIM, True)),
+            )
+        except OSError as error:
+            raise EpisodeFormatError(f"{path}: data unreadable (truncated or corrupt: {error})") from None
+
+
+def write_episode(path: str | os.PathLike, episode: Episode, *, compression: str = "lzf") -> Path:
+    """Write ``episode`` atomically (temporary file, then rename); returns the final path."""
+    path = Path(path)
+    if compression not in schema.COMPRESSIONS:
+        raise ValueError(f"compression: {compression!r}; allowed: {list(schema.COMPRESSIONS)}")
+    filter_ = None if compression == "none" else compression
+    temporary = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    try:
+        with h5py.File(temporary, "w", track_order=True) as file:
+            file.attrs[schema.ATTR_SIM] = episode.sim
+            kwargs = {"track_times": False}
+            file.create_dataset(schema.QPOS, data=np.asarray(episode.qpos, np.float32), **kwargs)
+            file.create_dataset(schema.QVEL, data=np.asarray(episode.qvel, np.float32), **kwargs)
+            file.create_group(schema.IMAGES, track_order=True)  # cameras keep their order
+            for camera, frames in episode.images.items():
+                frames = np.asarray(frames, dtype=np.uint8)
+                file.create_dataset(
+                    f"{schema.IMAGES}/{camera}",
+                    data=frames,
+                    chunks=(1, *frames.shape[1:]),
+                    compression=filter_,
+                    **kwargs,
+                )
+            file.create_dataset(schema.ACTION, data=np.asarray(episode.action, np.float32), **kwargs)
+            if episode.reward is not None:
+                file.create_dataset(schema.REWARD, data=np.asarray(episode.reward, np.uint8), **kwargs)
+            if episode.info is not None:
+                _write_info(file, episode.info)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+    return path
+
+
+def _write_info(file: h5py.File, info: EpisodeInfo) -> None:
+    attrs = file.attrs
+    attrs[schema.ATTR_SCHEMA_VERSION] = info.schema_version
+    attrs[schema.ATTR_TASK] = info.task
+    attrs[schema.ATTR_CONTROL_HZ] = info.control_hz
+    attrs[schema.ATTR_SEED] = info.seed
+    attrs[schema.ATTR_PHYSICS] = info.physics
+    attrs[schema.ATTR_INITIAL_ENV_STATE] = np.asarray(info.initial_env_state, np.float64)
+    attrs[schema.ATTR_SUCCESS] = info.success
+    attrs[schema.ATTR_STRICT_SUCCESS] = info.strict_success
+    attrs[schema.ATTR_MAX_REWARD] = info.max_reward
+    for arm, key in schema.ATTR_GRASP_STEPS.items():
+        attrs[key] = np.asarray(info.grasp_steps.get(arm, []), dtype=np.int64)
