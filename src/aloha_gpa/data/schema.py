@@ -47,7 +47,6 @@ STATE_SIZE = 14
 """Width of qpos, qvel and action."""
 
 
-
 @dataclass(frozen=True)
 class DatasetSpec:
     """What one dataset must look like: a dtype class and a shape whose first entry is ``T``.
