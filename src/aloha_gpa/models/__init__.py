@@ -1,0 +1,1 @@
+"""Policy building blocks. So far: the Mamba selective scan and mixer (``models.mamba``)."""
