@@ -95,8 +95,8 @@ def test_normalizer_statistics_and_round_trip(tmp_path):
     restored.load_state_dict(normalizer.state_dict())
     action = torch.randn(4, 14)
     torch.testing.assert_close(restored.unnormalize_action(restored.normalize_action(action)), action)
-    torch.testing.assert_close(restored.normalize_qpos(torch.from_numpy(qpos)).mean(0), torch.zeros(14),
-                               atol=1e-5, rtol=0)  # fmt: skip
+    normalized = restored.normalize_qpos(torch.from_numpy(qpos))
+    torch.testing.assert_close(normalized.mean(0), torch.zeros(14), atol=1e-5, rtol=0)
 
 
 def test_grasp_labels(recorded):

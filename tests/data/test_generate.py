@@ -91,10 +91,8 @@ def test_killed_recording_resumes_to_the_same_result(tmp_path, recorded):
     """Kill the recorder mid-episode (after the first file), rerun: same files as a clean run."""
     reference, _ = recorded
     out = tmp_path / "resumed"
-    command = [
-        sys.executable, "-m", "aloha_gpa.cli", "generate", "--task", "transfer_cube", "--episodes", "2",
-        "--cameras", "top", "left_wrist", "--image-size", "24x32", "--fast-render", "--out", str(out),
-    ]  # fmt: skip
+    arguments = "generate --task transfer_cube --episodes 2 --cameras top left_wrist --image-size 24x32"
+    command = [sys.executable, "-m", "aloha_gpa.cli", *arguments.split(), "--fast-render", "--out", str(out)]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while not (out / "episode_000.hdf5").exists() and time.monotonic() < deadline:

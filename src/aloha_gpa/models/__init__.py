@@ -1,1 +1,1 @@
-"""Policy building blocks. So far: the Mamba selective scan and mixer (``models.mamba``)."""
+"""Policy building blocks so far: the image tokenizer (``backbones``) and Mamba (``mamba``)."""
