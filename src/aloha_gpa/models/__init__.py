@@ -1,1 +1,1 @@
-"""Policy building blocks so far: the image tokenizer (``backbones``) and Mamba (``mamba``)."""
+"""Policy building blocks so far: image tokens (``backbones``), ``act`` and ``mamba``."""
