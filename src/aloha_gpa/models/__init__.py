@@ -1,1 +1,1 @@
-"""Policy building blocks so far: image tokens (``backbones``), ``act`` and ``mamba``."""
+"""Policy building blocks so far: image tokens (``backbones``), ``act``, ``ram``, ``mamba``."""
