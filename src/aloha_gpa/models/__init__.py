@@ -1,1 +1,1 @@
-"""Policy building blocks so far: image tokens (``backbones``), ``act``, ``ram``, ``mamba``."""
+"""Policy building blocks: image tokens (``backbones``), ``act``, ``ram``, ``gpa``, ``mamba``."""

@@ -8,7 +8,8 @@ as in DETR and the original ACT. Inputs and outputs here are normalised; the pol
 normalises raw values with the ``Normalizer``.
 
 The encoder is pluggable: anything with ``forward(tokens (B, S, d), pos (S, d)) -> (B, S, d)``
-(``TransformerEncoder`` here, the RAM encoder later).
+(``TransformerEncoder`` here, ``ram.RAMEncoder``); so is an optional fusion stage between encoder
+and decoder, ``forward(memory, pos, images) -> memory`` (``gpa.GraspAugmentation``).
 """
 
 from __future__ import annotations
@@ -182,7 +183,9 @@ class ACT(nn.Module):
     (B, k, action_dim) and (mu, logvar) of the latent, or ``None`` at inference.
     """
 
-    def __init__(self, config: ACTConfig, encoder: nn.Module | None = None) -> None:
+    def __init__(
+        self, config: ACTConfig, encoder: nn.Module | None = None, fusion: nn.Module | None = None
+    ) -> None:
         super().__init__()
         self.config = config
         d = config.d_model
@@ -209,6 +212,7 @@ class ACT(nn.Module):
             DecoderLayer(d, config.n_heads, config.dim_feedforward, config.dropout)
             for _ in range(config.n_decoder_layers)
         )
+        self.fusion = fusion  # GPA: forward(memory, pos, images) -> memory; None for plain ACT
         self.decoder_norm = nn.LayerNorm(d)
         self.query_pos = nn.Embedding(config.chunk_size, d)
         self.action_head = nn.Linear(d, config.action_dim)
@@ -254,6 +258,8 @@ class ACT(nn.Module):
         tokens = torch.cat([proprio, image_tokens.to(proprio.dtype)], dim=1)
         pos = torch.cat([self.proprio_pos.weight, image_pos.to(self.proprio_pos.weight.dtype)], dim=0)
         memory = self.encoder(tokens, pos)
+        if self.fusion is not None:
+            memory = self.fusion(memory, pos, images)
         queries = torch.zeros(batch, self.config.chunk_size, self.config.d_model, device=memory.device)
         queries = queries.to(memory.dtype)
         for layer in self.decoder_layers:

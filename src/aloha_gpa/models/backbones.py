@@ -89,6 +89,19 @@ def sine_position_embedding(height: int, width: int, dim: int, temperature: floa
     return rearrange(torch.cat([pos_y, pos_x], dim=-1), "h w d -> d h w")
 
 
+class ImageNormalize(nn.Module):
+    """(N, 3, H, W) uint8 (0..255) or float (0..1) -> ImageNet-normalised float."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        images = images.float() / 255.0 if images.dtype == torch.uint8 else images.float()
+        return (images - self.mean) / self.std
+
+
 class ImageTokenizer(nn.Module):
     """Camera images -> tokens and their position embeddings.
 
@@ -108,13 +121,7 @@ class ImageTokenizer(nn.Module):
         self.trunk = ResNetTrunk(frozen_batchnorm=frozen_batchnorm, weights=weights)
         self.project = nn.Conv2d(TRUNK_CHANNELS, d_model, kernel_size=1)
         self.d_model = d_model
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
-
-    def normalize(self, images: torch.Tensor) -> torch.Tensor:
-        """(N, 3, H, W) uint8 or [0, 1] float -> ImageNet-normalised float."""
-        images = images.float() / 255.0 if images.dtype == torch.uint8 else images.float()
-        return (images - self.mean) / self.std
+        self.normalize = ImageNormalize()
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if images.dim() != 5 or images.shape[2] != 3:
