@@ -1,0 +1,103 @@
+"""The policy interface shared by ``act``, ``ram``, ``gpa_act`` and ``gpa_ram``.
+
+A policy owns its network and its ``Normalizer`` (saved in its state_dict), so it takes raw
+observations and returns raw actions:
+
+- ``reset()`` at the start of an episode;
+- ``select_action(obs) -> (B, action_dim)``: from a queue of the first ``n_action_steps`` actions
+  of the last chunk, or by temporal ensembling of a fresh chunk every step;
+- ``predict_action_chunk(obs) -> (B, k, action_dim)``;
+- ``forward(batch) -> (loss, metrics)`` on a ``DemoDataset`` batch.
+
+``obs`` / ``batch`` hold ``images`` (B, n_cameras, 3, H, W) uint8 and ``qpos`` (B, 14); a batch
+also ``action`` (B, k, 14) and ``is_pad`` (B, k). With ``bf16=True`` the network runs under
+bf16 autocast (the Mamba scan and the loss stay in fp32).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections import deque
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.models.act import ACT, act_loss
+from aloha_gpa.models.ensembling import TemporalEnsembler
+
+
+@dataclass
+class InferenceConfig:
+    """How a policy turns chunks into actions, and its numeric precision.
+
+    Attributes:
+        n_action_steps: actions executed from each chunk when not ensembling (<= chunk size).
+        temporal_ensemble_coeff: ACT's m; when set, a chunk is predicted every step and the
+            overlapping predictions are averaged (``n_action_steps`` is then 1 in effect).
+        bf16: run the network under bf16 autocast on its device.
+    """
+
+    n_action_steps: int = 100
+    temporal_ensemble_coeff: float | None = None
+    bf16: bool = False
+
+
+class Policy(nn.Module):
+    """A chunked-action policy around an :class:`ACT` network (any encoder / fusion)."""
+
+    def __init__(self, name: str, network: ACT, normalizer: Normalizer, inference: InferenceConfig) -> None:
+        super().__init__()
+        chunk = network.config.chunk_size
+        if not 1 <= inference.n_action_steps <= chunk:
+            raise ValueError(
+                f"n_action_steps: expected 1..{chunk} (the chunk size), got {inference.n_action_steps}"
+            )
+        self.name, self.network, self.normalizer, self.inference = name, network, normalizer, inference
+        self._ensembler = (
+            TemporalEnsembler(inference.temporal_ensemble_coeff, chunk)
+            if inference.temporal_ensemble_coeff is not None
+            else None
+        )
+        self._queue: deque[torch.Tensor] = deque()
+
+    def _precision(self) -> contextlib.AbstractContextManager:
+        if not self.inference.bf16:
+            return contextlib.nullcontext()
+        device = next(self.parameters()).device.type
+        return torch.autocast(device_type=device, dtype=torch.bfloat16)
+
+    def reset(self) -> None:
+        """Clear the action queue and the ensembler."""
+        self._queue.clear()
+        if self._ensembler is not None:
+            self._ensembler.reset()
+
+    @torch.no_grad()
+    def predict_action_chunk(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Raw actions (B, k, action_dim) for the current observation (z = 0)."""
+        qpos = self.normalizer.normalize_qpos(obs["qpos"].float())
+        with self._precision():
+            chunk, _ = self.network(obs["images"], qpos)
+        return self.normalizer.unnormalize_action(chunk.float())
+
+    @torch.no_grad()
+    def select_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The action (B, action_dim) to execute now."""
+        if self._ensembler is not None:
+            return self._ensembler(self.predict_action_chunk(obs))
+        if not self._queue:
+            chunk = self.predict_action_chunk(obs)
+            self._queue.extend(chunk[:, : self.inference.n_action_steps].unbind(dim=1))
+        return self._queue.popleft()
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training loss (normalised actions, masked L1 + KL) and its metrics."""
+        qpos = self.normalizer.normalize_qpos(batch["qpos"].float())
+        target = self.normalizer.normalize_action(batch["action"].float())
+        with self._precision():
+            predicted, posterior = self.network(batch["images"], qpos, target, batch["is_pad"])
+        if posterior is not None:
+            posterior = (posterior[0].float(), posterior[1].float())
+        return act_loss(predicted.float(), target, batch["is_pad"], posterior, self.network.config.kl_weight)
