@@ -110,3 +110,59 @@ def test_bad_requests_are_reported():
         build_policy("gpa_ram", PolicyConfig(act=tiny_config()), normalizer())
     with pytest.raises(ValueError, match=r"n_action_steps: expected 1..8"):
         make(n_action_steps=9)
+
+
+def test_ensembler_equals_an_offline_weighted_mean():
+    torch.manual_seed(0)
+    k, steps, m = 4, 9, 0.3
+    chunks = torch.randn(steps, 2, k, 3)
+    ensembler = TemporalEnsembler(m, k)
+    online = torch.stack([ensembler(chunks[t]) for t in range(steps)])
+    for t in range(steps):
+        starts = [s for s in range(max(0, t - k + 1), t + 1)]  # oldest first
+        entries = torch.stack([chunks[s][:, t - s] for s in starts])
+        weights = torch.exp(-m * torch.arange(len(starts), dtype=torch.float32))
+        offline = (weights[:, None, None] * entries).sum(0) / weights.sum()
+        torch.testing.assert_close(online[t], offline)
+
+
+@pytest.mark.slow  # ~3 CPU-minutes for the four; ACT's own overfit test runs by default
+@pytest.mark.parametrize("name", POLICY_NAMES)
+def test_each_policy_overfits_one_tiny_batch(name):
+    torch.manual_seed(0)
+    config = PolicyConfig(act=tiny_config(dropout=0.0), ram_layers=1, ram_d_state=8)
+    detector = GraspPoseDetector() if name.startswith("gpa_") else None
+    policy = build_policy(name, config, Normalizer(), detector).train()
+    data = batch(image=(32, 32))
+    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
+    losses = []
+    for _ in range(300):
+        loss, _ = policy(data)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < losses[0] / 10, (losses[0], losses[-1])
+
+
+@pytest.mark.parametrize("name", POLICY_NAMES)
+def test_each_policy_trains_a_step_and_acts_in_the_environment(name):
+    from aloha_gpa import envs
+
+    policy = make(name)
+    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-4)
+    loss, _ = policy.train()(batch(image=(64, 64)))
+    loss.backward()
+    optimizer.step()
+    policy.eval().reset()
+    env = envs.load("transfer_cube", cameras=("top",), image_size=(64, 64), seed=0)
+    time_step = env.reset()
+    for _ in range(3):
+        image = torch.from_numpy(time_step.observation["images"]["top"]).permute(2, 0, 1)
+        obs = {
+            "images": image[None, None],
+            "qpos": torch.from_numpy(time_step.observation["qpos"]).float()[None],
+        }
+        action = policy.select_action(obs)[0].double().numpy()
+        time_step = env.step(action)
+    assert env.physics.data.time > 0 and torch.isfinite(torch.from_numpy(time_step.observation["qpos"])).all()

@@ -33,13 +33,14 @@ class InferenceConfig:
     """How a policy turns chunks into actions, and its numeric precision.
 
     Attributes:
-        n_action_steps: actions executed from each chunk when not ensembling (<= chunk size).
+        n_action_steps: actions executed from each chunk when not ensembling (1 .. chunk size;
+            ``None``: the whole chunk, as ACT without ensembling).
         temporal_ensemble_coeff: ACT's m; when set, a chunk is predicted every step and the
             overlapping predictions are averaged (``n_action_steps`` is then 1 in effect).
         bf16: run the network under bf16 autocast on its device.
     """
 
-    n_action_steps: int = 100
+    n_action_steps: int | None = None
     temporal_ensemble_coeff: float | None = None
     bf16: bool = False
 
@@ -50,9 +51,10 @@ class Policy(nn.Module):
     def __init__(self, name: str, network: ACT, normalizer: Normalizer, inference: InferenceConfig) -> None:
         super().__init__()
         chunk = network.config.chunk_size
-        if not 1 <= inference.n_action_steps <= chunk:
+        self.n_action_steps = chunk if inference.n_action_steps is None else inference.n_action_steps
+        if not 1 <= self.n_action_steps <= chunk:
             raise ValueError(
-                f"n_action_steps: expected 1..{chunk} (the chunk size), got {inference.n_action_steps}"
+                f"n_action_steps: expected 1..{chunk} (the chunk size), got {self.n_action_steps}"
             )
         self.name, self.network, self.normalizer, self.inference = name, network, normalizer, inference
         self._ensembler = (
@@ -89,7 +91,7 @@ class Policy(nn.Module):
             return self._ensembler(self.predict_action_chunk(obs))
         if not self._queue:
             chunk = self.predict_action_chunk(obs)
-            self._queue.extend(chunk[:, : self.inference.n_action_steps].unbind(dim=1))
+            self._queue.extend(chunk[:, : self.n_action_steps].unbind(dim=1))
         return self._queue.popleft()
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
