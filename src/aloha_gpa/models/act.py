@@ -15,7 +15,7 @@ and decoder, ``forward(memory, pos, images) -> memory`` (``gpa.GraspAugmentation
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -63,7 +63,7 @@ class ACTConfig:
     kl_weight: float = 10.0
     use_vae: bool = True
     frozen_batchnorm: bool = False
-    backbone_weights: str | None = field(default=None)
+    backbone_weights: str | None = None
 
     def __post_init__(self) -> None:
         positive = (
