@@ -1,78 +1,148 @@
-"""Batch-1 latency of ``select_action`` with a fresh chunk each call, for the four policies.
+"""Policy inference speed, side by side in one process: ``select_action`` latency with a fresh
+chunk per call, encoder-only latency against token count, and FLOPs against the matmul peak.
 
-Paper-size hyper-parameters (ACT's: d 512, 8 heads, FFN 3200, 4 encoder layers, 1 decoder layer,
-k = 100; RAM with 4 layers), ``top`` camera at 480x640 (and 4 cameras with ``--cameras 4``),
-fp32 and bf16 autocast, all in one process, side by side. Prints a table and writes
-``benchmarks/results/policy_fps.json``.
+1. The four policies (plus ``ram`` / ``gpa_ram`` with the Mamba-2 mixer) at the ALOHA setting:
+   paper-size ACT (d 512, 8 heads, FFN 3200, 4 encoder layers, k = 100; RAM 4 layers), 480x640
+   images, one camera and four, fp32 and bf16 autocast, batch 1.
+2. Encoder only (4 layers, d 512): ACT's transformer encoder vs RAM (Mamba, Mamba-2) on 300 to
+   2400 image tokens (1 to 8 views of 300) plus the 2 prefix tokens.
+3. This machine's measured matmul peak (2048^3, fp32 and bf16) and each policy's achieved rate.
+
+Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``.
 
     python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--cameras 1 4]
+        [--tokens 300 600 1200 2400]
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
 
-from aloha_gpa.data.stats import Normalizer
-from aloha_gpa.models import POLICY_NAMES, InferenceConfig, PolicyConfig, build_policy
-from aloha_gpa.models.act import ACTConfig
-from aloha_gpa.models.gpa import GraspPoseDetector
-from common import machine, write_json
+from aloha_gpa.fps import Latency, fps_rows, matmul_peak, time_calls
+from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.models.act import TransformerEncoder
+from aloha_gpa.models.ram import RAMEncoder
+from common import RESULTS_DIR, machine, write_json
 
-CAMERA_NAMES = ("top", "angle", "left_wrist", "right_wrist")
+D_MODEL, LAYERS, HEADS, FFN, TOKENS_PER_VIEW = 512, 4, 8, 3200, 300
 
 
-def latency(policy, obs, iterations: int) -> list[float]:
-    """Seconds per select_action, each with a fresh chunk (the queue is reset)."""
-    for _ in range(2):  # warm-up
-        policy.reset()
-        policy.select_action(obs)
-    times = []
-    for _ in range(iterations):
-        policy.reset()
-        start = time.perf_counter()
-        policy.select_action(obs)
-        times.append(time.perf_counter() - start)
-    return times
+def encoder_latency(kind: str, tokens: int, bf16: bool, iterations: int) -> Latency:
+    """Latency of one encoder over 2 prefix tokens + ``tokens`` image tokens (views of 300)."""
+    torch.manual_seed(0)
+    if kind == "transformer":
+        encoder = TransformerEncoder(LAYERS, D_MODEL, HEADS, FFN, 0.1)
+    else:
+        mixer = kind.removeprefix("ram_")
+        encoder = RAMEncoder(
+            D_MODEL, n_views=tokens // TOKENS_PER_VIEW, n_layers=LAYERS, n_heads=HEADS,
+            dim_feedforward=FFN, mixer=mixer,
+        )  # fmt: skip
+    encoder.eval()
+    x = torch.randn(1, 2 + tokens, D_MODEL)
+    pos = torch.randn(2 + tokens, D_MODEL)
+
+    def call() -> None:
+        with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+            encoder(x, pos)
+
+    with torch.inference_mode():
+        return time_calls(call, iterations)
+
+
+def plot(policy_rows: list[dict], encoder_rows: list[dict], path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    figure, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for index, kind in enumerate(sorted({r["encoder"] for r in encoder_rows})):
+        for precision, style in (("fp32", "-o"), ("bf16", "--s")):
+            points = [
+                (r["tokens"], r["median_ms"])
+                for r in encoder_rows
+                if (r["encoder"], r["precision"]) == (kind, precision)
+            ]
+            left.plot(*zip(*points, strict=True), style, color=f"C{index}", label=f"{kind} {precision}")
+    left.set(xlabel="image tokens", ylabel="median ms (batch 1)", title="encoder only, 4 layers, d 512")
+    left.grid(alpha=0.3)
+    left.legend(fontsize=8)
+    labels = [f"{r['policy']}\n{r['cameras']} cam {r['precision']}" for r in policy_rows]
+    right.barh(range(len(policy_rows)), [r["median_ms"] for r in policy_rows],
+               color=[f"C{POLICY_NAMES.index(r['policy'].split('[')[0])}" for r in policy_rows])  # fmt: skip
+    right.set_yticks(range(len(policy_rows)), labels, fontsize=6)
+    right.invert_yaxis()
+    right.set(xlabel="median ms per chunk (batch 1)", title="select_action with a fresh chunk, 480x640")
+    right.grid(alpha=0.3, axis="x")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--cameras", type=int, nargs="+", default=[1])
+    parser.add_argument("--cameras", type=int, nargs="+", default=[1, 4])
+    parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    rows = []
-    for n_cameras in args.cameras:
-        cameras = CAMERA_NAMES[:n_cameras]
-        obs = {
-            "images": torch.randint(0, 256, (1, n_cameras, 3, 480, 640), dtype=torch.uint8),
-            "qpos": torch.zeros(1, 14),
-        }
-        for bf16 in (False, True):
-            for name in POLICY_NAMES:
-                torch.manual_seed(0)
-                config = PolicyConfig(act=ACTConfig(cameras=cameras), inference=InferenceConfig(bf16=bf16))
-                detector = GraspPoseDetector(n_cameras) if name.startswith("gpa_") else None
-                policy = build_policy(name, config, Normalizer(), detector).eval()
-                times = latency(policy, obs, args.iterations)
-                median = statistics.median(times)
-                p95 = sorted(times)[max(0, round(0.95 * len(times)) - 1)]
-                row = {"policy": name, "cameras": n_cameras, "bf16": bf16, "median_ms": 1e3 * median}
-                rows.append({**row, "p95_ms": 1e3 * p95, "fps": 1.0 / median})
-                r = rows[-1]
+
+    peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
+    print(
+        f"matmul peak (2048^3): fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
+        f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s"
+    )
+    policy_rows = []
+    for mixer, names in (("mamba", POLICY_NAMES), ("mamba2", ("ram", "gpa_ram"))):
+        rows = fps_rows(names, cameras=args.cameras, ram_mixer=mixer, iterations=args.iterations, show=False)
+        for row in rows:
+            if mixer != "mamba":
+                row["policy"] = f"{row['policy']}[{mixer}]"
+            achieved = row["gflop_per_chunk"] * 1e9 / (row["median_ms"] / 1e3)
+            row["achieved_gflops"] = achieved / 1e9
+            row["fraction_of_peak"] = achieved / peaks[row["precision"]]
+            print(
+                f"{row['policy']:<16} cams {row['cameras']} {row['precision']}  "
+                f"median {row['median_ms']:8.1f} ms  "
+                f"p95 {row['p95_ms']:8.1f} ms  {row['fps']:6.2f} FPS  {row['gflop_per_chunk']:6.1f} GFLOP  "
+                f"{row['achieved_gflops']:6.0f} GFLOP/s ({row['fraction_of_peak']:.0%} of peak)",
+                flush=True,
+            )
+        policy_rows += rows
+    policy_rows.sort(key=lambda r: (r["cameras"], r["precision"] != "fp32", r["policy"]))
+
+    encoder_rows = []
+    for tokens in args.tokens:
+        for kind in ("transformer", "ram_mamba", "ram_mamba2"):
+            for precision in ("fp32", "bf16"):
+                latency = encoder_latency(kind, tokens, precision == "bf16", max(3, args.iterations // 2))
+                row = {
+                    "encoder": kind,
+                    "tokens": tokens,
+                    "precision": precision,
+                    "median_ms": 1e3 * latency.median_s,
+                }
+                encoder_rows.append(row)
                 print(
-                    f"{name:<8} cams {n_cameras} {'bf16' if bf16 else 'fp32'}  "
-                    f"median {r['median_ms']:7.1f} ms  p95 {r['p95_ms']:7.1f} ms  {r['fps']:6.1f} FPS",
+                    f"encoder {kind:<12} {tokens:>5} tokens {precision}  median {row['median_ms']:8.1f} ms",
                     flush=True,
                 )
+
     info = machine()
+    payload = {
+        "machine": info,
+        "threads": args.threads,
+        "matmul_peak_gflops": {k: v / 1e9 for k, v in peaks.items()},
+        "policies": policy_rows,
+        "encoders": encoder_rows,
+    }
     print(f"machine: {info['cpu']}, {info['cores']} cores, {args.threads} torch threads, batch 1")
-    print(f"wrote {write_json('policy_fps', {'machine': info, 'threads': args.threads, 'rows': rows})}")
+    print(f"wrote {write_json('policy_fps', payload)}")
+    plot(policy_rows, encoder_rows, RESULTS_DIR / "policy_fps.png")
+    print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
 
 
 if __name__ == "__main__":

@@ -115,12 +115,36 @@ def feed_forward(d_model: int, dim_feedforward: int, dropout: float) -> nn.Seque
     )
 
 
+def make_attention(d_model: int, n_heads: int, dropout: float) -> nn.MultiheadAttention:
+    """A sequence-first ``nn.MultiheadAttention``, to be called through :func:`attend`."""
+    return nn.MultiheadAttention(d_model, n_heads, dropout=dropout)
+
+
+def attend(
+    attention: nn.MultiheadAttention,
+    query: torch.Tensor,
+    key: torch.Tensor,
+    value: torch.Tensor,
+    key_padding_mask: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Batch-first (B, L, d) attention through a sequence-first module on contiguous inputs.
+
+    ``batch_first=True`` makes the module project transposed views, and torch's CPU bf16 linear on
+    those ran ~200x slower at batch > 1 (250 ms instead of 1 ms at 2 x 300 tokens, d 512).
+    """
+    q = query.transpose(0, 1).contiguous()
+    k = q if key is query else key.transpose(0, 1).contiguous()
+    v = k if value is key else value.transpose(0, 1).contiguous()
+    out = attention(q, k, v, key_padding_mask=key_padding_mask, need_weights=False)[0]
+    return out.transpose(0, 1).contiguous()
+
+
 class EncoderLayer(nn.Module):
     """Post-norm self-attention + FFN layer; positions are added to queries and keys only."""
 
     def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float) -> None:
         super().__init__()
-        self.self_attn = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
+        self.self_attn = make_attention(d_model, n_heads, dropout)
         self.ffn = feed_forward(d_model, dim_feedforward, dropout)
         self.norm1, self.norm2 = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
         self.dropout1, self.dropout2 = nn.Dropout(dropout), nn.Dropout(dropout)
@@ -129,7 +153,7 @@ class EncoderLayer(nn.Module):
         self, x: torch.Tensor, pos: torch.Tensor, key_padding_mask: torch.Tensor | None = None
     ) -> torch.Tensor:
         q = k = x + pos
-        attended = self.self_attn(q, k, x, key_padding_mask=key_padding_mask, need_weights=False)[0]
+        attended = attend(self.self_attn, q, k, x, key_padding_mask)
         x = self.norm1(x + self.dropout1(attended))
         return self.norm2(x + self.dropout2(self.ffn(x)))
 
@@ -158,8 +182,8 @@ class DecoderLayer(nn.Module):
 
     def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float) -> None:
         super().__init__()
-        self.self_attn = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
-        self.cross_attn = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
+        self.self_attn = make_attention(d_model, n_heads, dropout)
+        self.cross_attn = make_attention(d_model, n_heads, dropout)
         self.ffn = feed_forward(d_model, dim_feedforward, dropout)
         self.norms = nn.ModuleList(nn.LayerNorm(d_model) for _ in range(3))
         self.dropouts = nn.ModuleList(nn.Dropout(dropout) for _ in range(3))
@@ -168,8 +192,8 @@ class DecoderLayer(nn.Module):
         self, x: torch.Tensor, memory: torch.Tensor, query_pos: torch.Tensor, memory_pos: torch.Tensor
     ) -> torch.Tensor:
         q = k = x + query_pos
-        x = self.norms[0](x + self.dropouts[0](self.self_attn(q, k, x, need_weights=False)[0]))
-        attended = self.cross_attn(x + query_pos, memory + memory_pos, memory, need_weights=False)[0]
+        x = self.norms[0](x + self.dropouts[0](attend(self.self_attn, q, k, x)))
+        attended = attend(self.cross_attn, x + query_pos, memory + memory_pos, memory)
         x = self.norms[1](x + self.dropouts[1](attended))
         return self.norms[2](x + self.dropouts[2](self.ffn(x)))
 

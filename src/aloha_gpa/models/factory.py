@@ -23,7 +23,8 @@ class PolicyConfig:
         inference: action queue / temporal ensembling / bf16.
         ram_layers: RAM layers replacing ACT's encoder (``ram``, ``gpa_ram``).
         ram_bidirectional: scan image tokens both ways in the RAM's Mamba.
-        ram_d_state: Mamba state size in the RAM.
+        ram_d_state: Mamba state size in the RAM (either mixer; Mamba-2 usually takes 64).
+        ram_mixer: the RAM's sequence mixer, ``"mamba"`` (Mamba-1) or ``"mamba2"`` (Mamba-2, SSD).
         fusion_layers: self-attention layers of PLoFusion (``gpa_*``).
     """
 
@@ -32,6 +33,7 @@ class PolicyConfig:
     ram_layers: int = 4
     ram_bidirectional: bool = True
     ram_d_state: int = 16
+    ram_mixer: str = "mamba"
     fusion_layers: int = 1
 
 
@@ -56,6 +58,7 @@ def build_policy(
             dropout=act.dropout,
             d_state=config.ram_d_state,
             bidirectional=config.ram_bidirectional,
+            mixer=config.ram_mixer,
         )
     fusion = None
     if name.startswith("gpa_"):

@@ -275,7 +275,7 @@ class Mamba(nn.Module):
         length = x.shape[-1]
         conv = getattr(self, f"conv1d{suffix}")
         x = self.act(conv(x)[..., :length])
-        x_dbl = getattr(self, f"x_proj{suffix}")(rearrange(x, "b d l -> (b l) d"))
+        x_dbl = getattr(self, f"x_proj{suffix}")(rearrange(x, "b d l -> (b l) d").contiguous())
         dt, B, C = torch.split(x_dbl, [self.dt_rank, self.d_state, self.d_state], dim=-1)
         dt_proj = getattr(self, f"dt_proj{suffix}")
         dt = rearrange(dt_proj.weight @ dt.t(), "d (b l) -> b d l", l=length)
@@ -293,7 +293,8 @@ class Mamba(nn.Module):
         if self.bidirectional:
             y_b = self._direction(x.flip(-1), z.flip(-1), "_b").flip(-1)
             y = (y + y_b.to(y.dtype)) / 2
-        return self.out_proj(rearrange(y, "b d l -> b l d").to(hidden_states.dtype))
+        y = rearrange(y, "b d l -> b l d").to(hidden_states.dtype).contiguous()  # see act.attend
+        return self.out_proj(y)
 
     def allocate_inference_cache(
         self, batch: int, device: torch.device | None = None, dtype: torch.dtype | None = None

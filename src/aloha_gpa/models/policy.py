@@ -63,6 +63,7 @@ class Policy(nn.Module):
             else None
         )
         self._queue: deque[torch.Tensor] = deque()
+        self.last_chunk: torch.Tensor | None = None  # the latest predicted raw chunk, for logging
 
     def _precision(self) -> contextlib.AbstractContextManager:
         if not self.inference.bf16:
@@ -73,6 +74,7 @@ class Policy(nn.Module):
     def reset(self) -> None:
         """Clear the action queue and the ensembler."""
         self._queue.clear()
+        self.last_chunk = None
         if self._ensembler is not None:
             self._ensembler.reset()
 
@@ -82,7 +84,8 @@ class Policy(nn.Module):
         qpos = self.normalizer.normalize_qpos(obs["qpos"].float())
         with self._precision():
             chunk, _ = self.network(obs["images"], qpos)
-        return self.normalizer.unnormalize_action(chunk.float())
+        self.last_chunk = self.normalizer.unnormalize_action(chunk.float())
+        return self.last_chunk
 
     @torch.no_grad()
     def select_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:

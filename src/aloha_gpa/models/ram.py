@@ -6,6 +6,8 @@ Each RAM layer, with pre-norm residual blocks:
    features are extracted per view at a cost quadratic only in one view's tokens;
 2. a Mamba over all tokens: the latent and proprio tokens followed by every camera's tokens
    (view-major, row-major), bidirectional by default since image tokens have no causal order;
+   ``mixer="mamba"`` is Mamba-1 (per-token selective scan), ``mixer="mamba2"`` is Mamba-2 (the
+   chunked SSD scan: matmuls within chunks, much faster on CPU for the same sequence);
 3. an FFN.
 
 It replaces ACT's transformer encoder (same ``forward(tokens, pos) -> memory`` interface); the
@@ -18,11 +20,28 @@ import torch
 from einops import rearrange
 from torch import nn
 
+from aloha_gpa.models.act import attend, make_attention
 from aloha_gpa.models.mamba import Mamba
+from aloha_gpa.models.mamba2 import Mamba2
+
+MIXERS = ("mamba", "mamba2")
+"""Sequence mixers of the RAM layer: Mamba-1 (``Mamba``) or Mamba-2 (``Mamba2``)."""
+
+
+def build_mixer(
+    mixer: str, d_model: int, *, d_state: int, d_conv: int, expand: int, bidirectional: bool
+) -> Mamba | Mamba2:
+    """The RAM's sequence mixer by name (one of :data:`MIXERS`)."""
+    if mixer == "mamba":
+        return Mamba(d_model, d_state, d_conv, expand, bidirectional=bidirectional)
+    if mixer == "mamba2":
+        return Mamba2(d_model, d_state, d_conv, expand, bidirectional=bidirectional)
+    raise ValueError(f"RAM: unknown mixer {mixer!r}; allowed: {list(MIXERS)}")
 
 
 class RAMLayer(nn.Module):
-    """Per-view attention -> Mamba over all tokens -> FFN (pre-norm residuals)."""
+    """Per-view attention -> Mamba (``mixer``, see :data:`MIXERS`) over all tokens -> FFN
+    (pre-norm residuals)."""
 
     def __init__(
         self,
@@ -35,12 +54,15 @@ class RAMLayer(nn.Module):
         d_conv: int,
         expand: int,
         bidirectional: bool,
+        mixer: str = "mamba",
     ) -> None:
         super().__init__()
         self.attention_norm = nn.LayerNorm(d_model)
-        self.view_attention = nn.MultiheadAttention(d_model, n_heads, dropout=dropout, batch_first=True)
+        self.view_attention = make_attention(d_model, n_heads, dropout)
         self.mamba_norm = nn.LayerNorm(d_model)
-        self.mamba = Mamba(d_model, d_state, d_conv, expand, bidirectional=bidirectional)
+        self.mamba = build_mixer(
+            mixer, d_model, d_state=d_state, d_conv=d_conv, expand=expand, bidirectional=bidirectional
+        )
         self.ffn_norm = nn.LayerNorm(d_model)
         self.ffn = nn.Sequential(
             nn.Linear(d_model, dim_feedforward),
@@ -54,7 +76,7 @@ class RAMLayer(nn.Module):
         """(B * V, T, d) image tokens of each view, (T, d) positions -> the same, updated."""
         normed = self.attention_norm(views)
         q = k = normed + pos
-        return views + self.dropout(self.view_attention(q, k, normed, need_weights=False)[0])
+        return views + self.dropout(attend(self.view_attention, q, k, normed))
 
     def forward(self, prefix: torch.Tensor, views: torch.Tensor, view_pos: torch.Tensor) -> tuple:
         """prefix (B, P, d), views (B, V, T, d), view_pos (T, d) -> updated (prefix, views)."""
@@ -73,7 +95,9 @@ class RAMEncoder(nn.Module):
 
     ``forward(tokens (B, P + V*T, d), pos (P + V*T, d)) -> (B, P + V*T, d)``, where the first
     ``n_prefix`` tokens are the latent and proprio tokens and the rest are ``n_views`` cameras'
-    tokens, view-major (as ``ImageTokenizer`` lays them out).
+    tokens, view-major (as ``ImageTokenizer`` lays them out). ``mixer`` picks Mamba-1 or Mamba-2
+    (:data:`MIXERS`); ``d_state`` is the state size of either (Mamba-2 usually takes 64, 16 works);
+    Mamba-2 uses 64-channel heads, so ``expand * d_model`` must divide by 64.
     """
 
     def __init__(
@@ -90,6 +114,7 @@ class RAMEncoder(nn.Module):
         d_conv: int = 4,
         expand: int = 2,
         bidirectional: bool = True,
+        mixer: str = "mamba",
     ) -> None:
         super().__init__()
         if n_views < 1 or n_layers < 1 or n_prefix < 0:
@@ -108,6 +133,7 @@ class RAMEncoder(nn.Module):
                 d_conv=d_conv,
                 expand=expand,
                 bidirectional=bidirectional,
+                mixer=mixer,
             )
             for _ in range(n_layers)
         )

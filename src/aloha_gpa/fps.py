@@ -1,0 +1,169 @@
+"""Inference speed of the policies: batch-1 latency of ``select_action`` with a fresh chunk per
+call, the matmul/conv FLOPs of one chunk, and this device's measured matmul peak.
+
+Used by ``aloha-gpa fps`` and ``benchmarks/policy_fps.py``. Latency is the median (and p95) over
+``iterations`` calls after two warm-up calls, each call after ``reset()`` so it predicts a chunk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.models import InferenceConfig, Policy, PolicyConfig, build_policy
+from aloha_gpa.models.act import ACTConfig
+from aloha_gpa.models.gpa import GraspPoseDetector
+
+CAMERA_ORDER = ("top", "angle", "left_wrist", "right_wrist")
+"""Cameras used for 1..4-camera measurements, in this order."""
+
+
+@dataclass(frozen=True)
+class Latency:
+    """Seconds per call: median and 95th percentile over the timed calls."""
+
+    median_s: float
+    p95_s: float
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.median_s
+
+
+def time_calls(call, iterations: int, warmup: int = 2) -> Latency:
+    """Median / p95 wall time of ``call()``, after ``warmup`` untimed calls."""
+    if iterations < 1:
+        raise ValueError(f"iterations: expected >= 1, got {iterations}")
+    for _ in range(warmup):
+        call()
+    times = []
+    for _ in range(iterations):
+        start = time.perf_counter()
+        call()
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    ordered = sorted(times)
+    return Latency(statistics.median(times), ordered[max(0, round(0.95 * len(ordered)) - 1)])
+
+
+def random_observation(
+    n_cameras: int, image_size: tuple[int, int], device: torch.device | str = "cpu"
+) -> dict[str, torch.Tensor]:
+    """A batch-1 observation of random pixels and a zero qpos."""
+    generator = torch.Generator().manual_seed(0)
+    images = torch.randint(0, 256, (1, n_cameras, 3, *image_size), dtype=torch.uint8, generator=generator)
+    return {"images": images.to(device), "qpos": torch.zeros(1, 14, device=device)}
+
+
+def benchmark_policy(
+    name: str,
+    *,
+    n_cameras: int = 1,
+    image_size: tuple[int, int] = (480, 640),
+    bf16: bool = False,
+    act: ACTConfig | None = None,
+    ram_mixer: str = "mamba",
+    device: torch.device | str = "cpu",
+    seed: int = 0,
+) -> Policy:
+    """A randomly initialised policy (paper-size ACT by default) for speed measurements."""
+    if not 1 <= n_cameras <= len(CAMERA_ORDER):
+        raise ValueError(f"n_cameras: expected 1..{len(CAMERA_ORDER)}, got {n_cameras}")
+    torch.manual_seed(seed)
+    act = dataclasses.replace(act or ACTConfig(), cameras=CAMERA_ORDER[:n_cameras])
+    config = PolicyConfig(act=act, inference=InferenceConfig(bf16=bf16), ram_mixer=ram_mixer)
+    detector = GraspPoseDetector(n_cameras) if name.startswith("gpa_") else None
+    return build_policy(name, config, Normalizer(), detector).to(device).eval()
+
+
+def chunk_latency(policy: Policy, obs: dict[str, torch.Tensor], iterations: int) -> Latency:
+    """Latency of ``select_action`` when it has to predict a new chunk."""
+
+    def call() -> None:
+        policy.reset()
+        policy.select_action(obs)
+
+    with torch.inference_mode():
+        return time_calls(call, iterations)
+
+
+def chunk_flops(policy: Policy, obs: dict[str, torch.Tensor]) -> int:
+    """Matmul / convolution / attention FLOPs of one chunk prediction (elementwise ops not counted)."""
+    counter = FlopCounterMode(display=False)
+    with counter:  # no inference_mode: the counter's module hooks need autograd-aware tensors
+        policy.predict_action_chunk(obs)
+    return counter.get_total_flops()
+
+
+def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10) -> float:
+    """This device's matmul roof in ``dtype``: FLOP/s of the fastest of ``iterations`` square
+    ``size`` matmuls (the fastest, not the median: a peak, on a machine that may be shared)."""
+    a = torch.randn(size, size).to(dtype)
+    b = torch.randn(size, size).to(dtype)
+    a @ b
+    fastest = float("inf")
+    for _ in range(iterations):
+        start = time.perf_counter()
+        a @ b
+        fastest = min(fastest, time.perf_counter() - start)
+    return 2 * size**3 / fastest
+
+
+def fps_rows(
+    policies: Sequence[str],
+    *,
+    cameras: Sequence[int] = (1,),
+    image_size: tuple[int, int] = (480, 640),
+    precisions: Sequence[str] = ("fp32", "bf16"),
+    act: ACTConfig | None = None,
+    ram_mixer: str = "mamba",
+    iterations: int = 10,
+    device: torch.device | str = "cpu",
+    show: bool = True,
+) -> list[dict]:
+    """One row per (cameras, precision, policy): latency, FPS and FLOPs per chunk."""
+    rows = []
+    for n_cameras in cameras:
+        obs = random_observation(n_cameras, image_size, device)
+        for precision in precisions:
+            if precision not in ("fp32", "bf16"):
+                raise ValueError(f"precision: {precision!r}; allowed: ['fp32', 'bf16']")
+            for name in policies:
+                policy = benchmark_policy(
+                    name,
+                    n_cameras=n_cameras,
+                    image_size=image_size,
+                    bf16=precision == "bf16",
+                    act=act,
+                    ram_mixer=ram_mixer,
+                    device=device,
+                )
+                latency = chunk_latency(policy, obs, iterations)
+                row = {
+                    "policy": name,
+                    "cameras": n_cameras,
+                    "precision": precision,
+                    "median_ms": 1e3 * latency.median_s,
+                    "p95_ms": 1e3 * latency.p95_s,
+                    "fps": latency.fps,
+                    "gflop_per_chunk": chunk_flops(policy, obs) / 1e9,
+                }
+                rows.append(row)
+                if show:
+                    print(format_row(row), flush=True)
+    return rows
+
+
+def format_row(row: dict) -> str:
+    return (
+        f"{row['policy']:<14} cams {row['cameras']} {row['precision']}  median {row['median_ms']:8.1f} ms  "
+        f"p95 {row['p95_ms']:8.1f} ms  {row['fps']:6.1f} FPS  {row['gflop_per_chunk']:6.1f} GFLOP/chunk"
+    )

@@ -1,0 +1,340 @@
+"""Mamba-2 (Dao & Gu, 2024): the chunked state-space-duality (SSD) scan and the Mamba2 mixer.
+
+The SSD recurrence, per head (scalar decay ``A`` per head, state (headdim, d_state)):
+
+    h_t = exp(dt_t A) h_{t-1} + dt_t x_t ⊗ B_t        y_t = h_t C_t
+
+``ssd_chunked`` evaluates it without a per-token loop: the sequence is cut into chunks; within a
+chunk the outputs are a masked, decay-weighted attention-like product (matmuls); each chunk's
+contribution to its end state is another matmul; only the chunk states are passed sequentially
+(L / chunk steps). Decays between steps come from a segment sum of the per-step log decays
+(``_segsum``) rather than differences of one long cumulative sum, which would cancel badly.
+Plain autograd runs through it; time and memory are linear in L for a fixed chunk. Computed in
+float32 (float64 stays float64) with autocast off. ``ssd_reference`` is the sequential oracle.
+
+Shapes follow ``mamba_ssm.ops.triton.ssd_combined.mamba_chunk_scan_combined``: x (b, L, h, p),
+dt (b, L, h), A (h,), B and C (b, L, g, n) with g groups (heads ``i * h/g ... (i+1) * h/g - 1``
+share group i), states (b, h, p, n). With ``mamba_ssm`` and Triton installed, CUDA tensors use
+that fused kernel instead (not exercised by this project's CPU tests).
+
+``Mamba2`` keeps ``mamba_ssm``'s ``Mamba2`` parameter names and initialisation.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import torch
+import torch.nn.functional as F
+from einops import rearrange, repeat
+from torch import nn
+
+from aloha_gpa.models.mamba import _compute_dtype
+
+
+def _check_ssd_shapes(
+    x: torch.Tensor,
+    dt: torch.Tensor,
+    A: torch.Tensor,
+    B: torch.Tensor,
+    C: torch.Tensor,
+    chunk: int,
+    initial_state: torch.Tensor | None,
+) -> None:
+    batch, length, heads, headdim = x.shape if x.dim() == 4 else (0, 0, 0, 0)
+    ok = (
+        x.dim() == 4
+        and dt.shape == (batch, length, heads)
+        and A.shape == (heads,)
+        and B.dim() == 4
+        and B.shape[:2] == (batch, length)
+        and C.shape == B.shape
+        and heads % B.shape[2] == 0
+        and (initial_state is None or initial_state.shape == (batch, heads, headdim, B.shape[3]))
+    )
+    if not ok:
+        state = None if initial_state is None else tuple(initial_state.shape)
+        raise ValueError(
+            "ssd: expected x (b, L, h, p), dt (b, L, h), A (h,), B, C (b, L, g, n) with g dividing h, "
+            f"initial_state (b, h, p, n); got x {tuple(x.shape)}, dt {tuple(dt.shape)}, "
+            f"A {tuple(A.shape)}, B {tuple(B.shape)}, C {tuple(C.shape)}, initial_state {state}"
+        )
+    if chunk < 1:
+        raise ValueError(f"ssd: chunk must be >= 1, got {chunk}")
+
+
+def ssd_reference(
+    x: torch.Tensor,
+    dt: torch.Tensor,
+    A: torch.Tensor,
+    B: torch.Tensor,
+    C: torch.Tensor,
+    chunk: int,
+    initial_state: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Token-by-token float64 oracle for :func:`ssd_chunked` (takes its arguments; ``chunk`` is
+    only validated).
+
+    Returns y (b, L, h, p) and the final state (b, h, p, n), both float64.
+    """
+    _check_ssd_shapes(x, dt, A, B, C, chunk, initial_state)
+    x, dt, A, B, C = (t.double() for t in (x, dt, A, B, C))
+    heads, groups = x.shape[2], B.shape[2]
+    B = repeat(B, "b l g n -> b l (g r) n", r=heads // groups)
+    C = repeat(C, "b l g n -> b l (g r) n", r=heads // groups)
+    state = x.new_zeros(*x.shape[:1], *x.shape[2:], B.shape[-1])
+    if initial_state is not None:
+        state = initial_state.double()
+    outputs = []
+    for t in range(x.shape[1]):
+        decay = torch.exp(dt[:, t] * A)[..., None, None]  # (b, h, 1, 1)
+        drive = torch.einsum("bh,bhp,bhn->bhpn", dt[:, t], x[:, t], B[:, t])
+        state = decay * state + drive
+        outputs.append(torch.einsum("bhpn,bhn->bhp", state, C[:, t]))
+    return torch.stack(outputs, dim=1), state
+
+
+def _segsum(log_decay: torch.Tensor) -> torch.Tensor:
+    """(..., T) log decays a -> (..., T, T) with [i, j] = a_{j+1} + ... + a_i for j <= i, -inf above.
+
+    Each entry is a direct masked sum, so exp() of it is exact even when the total decay over the
+    sequence underflows (a cumsum difference would lose the small segments).
+    """
+    size = log_decay.shape[-1]
+    ones = torch.ones(size, size, dtype=torch.bool, device=log_decay.device)
+    tiled = log_decay[..., :, None].expand(*log_decay.shape, size)  # [k, j] = a_k
+    sums = tiled.masked_fill(~torch.tril(ones, diagonal=-1), 0).cumsum(dim=-2)
+    return sums.masked_fill(~torch.tril(ones), -math.inf)
+
+
+def _ssd(
+    x: torch.Tensor,
+    dt: torch.Tensor,
+    A: torch.Tensor,
+    B: torch.Tensor,
+    C: torch.Tensor,
+    chunk: int,
+    initial_state: torch.Tensor | None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The chunked SSD on already-cast tensors (see the module docstring)."""
+    batch, length, heads, headdim = x.shape
+    groups, d_state = B.shape[2:]
+    pad = -length % chunk
+    if pad:  # padded steps have dt = 0: no decay and no input, so the final state is unchanged
+        x, B, C = (F.pad(t, (0, 0, 0, 0, 0, pad)) for t in (x, B, C))
+        dt = F.pad(dt, (0, 0, 0, pad))
+    split = {"t": chunk, "g": groups}
+    log_decay = rearrange(dt * A, "b (c t) (g r) -> b g r c t", **split)
+    inputs = rearrange(x * dt[..., None], "b (c t) (g r) p -> b c t g r p", **split)
+    B = rearrange(B, "b (c t) g n -> b c t g n", t=chunk)
+    C = rearrange(C, "b (c t) g n -> b c t g n", t=chunk)
+
+    # 1. Within each chunk: y_i = sum_{j <= i} (C_i . B_j) exp(a_{j+1} + ... + a_i) dt_j x_j.
+    segments = _segsum(log_decay)  # (b, g, r, c, t, t)
+    scores = torch.einsum("bcign,bcjgn->bgcij", C, B)
+    y = torch.einsum("bgrcij,bcjgrp->bcigrp", scores[:, :, None] * segments.exp(), inputs)
+
+    # 2. Each chunk's own inputs carried to its end state.
+    to_end = rearrange(segments[..., -1, :].exp(), "b g r c t -> b c t g r 1")
+    chunk_states = torch.einsum("bcjgn,bcjgrp->bcgrpn", B, inputs * to_end)
+
+    # 3. The short recurrence over chunk states: the state entering each chunk.
+    from_start = log_decay.cumsum(dim=-1).exp()  # decay from the chunk's start to step i
+    chunk_decay = from_start[..., -1]  # (b, g, r, c)
+    if initial_state is None:
+        state = x.new_zeros(batch, groups, heads // groups, headdim, d_state)
+    else:
+        state = rearrange(initial_state, "b (g r) p n -> b g r p n", g=groups)
+    entering = []
+    for index in range(chunk_states.shape[1]):
+        entering.append(state)
+        state = chunk_decay[..., index, None, None] * state + chunk_states[:, index]
+    entering = torch.stack(entering, dim=3)  # (b, g, r, c, p, n)
+
+    # 4. The entering states' contribution to each output.
+    carried = torch.einsum("bcign,bgrcpn->bcigrp", C, entering)
+    y = y + carried * rearrange(from_start, "b g r c t -> b c t g r 1")
+    y = rearrange(y, "b c t g r p -> b (c t) (g r) p")[:, :length]
+    return y, rearrange(state, "b g r p n -> b (g r) p n")
+
+
+@cache
+def _cuda_chunk_scan():
+    """mamba_ssm's fused Triton SSD when installed (CUDA only), else None. Untested here."""
+    try:
+        from mamba_ssm.ops.triton.ssd_combined import mamba_chunk_scan_combined
+    except Exception:  # not installed, or no working Triton / CUDA
+        return None
+    return mamba_chunk_scan_combined
+
+
+def ssd_chunked(
+    x: torch.Tensor,
+    dt: torch.Tensor,
+    A: torch.Tensor,
+    B: torch.Tensor,
+    C: torch.Tensor,
+    chunk: int,
+    initial_state: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Chunked SSD scan: y (b, L, h, p) in x's dtype and the final state (b, h, p, n) in float32
+    (float64 for float64 x). ``dt`` must already be positive (softplus applied); any L works."""
+    _check_ssd_shapes(x, dt, A, B, C, chunk, initial_state)
+    fused = _cuda_chunk_scan() if x.is_cuda else None
+    if fused is not None:
+        return fused(x, dt, A, B, C, chunk, initial_states=initial_state, return_final_states=True)
+    compute = _compute_dtype(x.dtype)
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        state = None if initial_state is None else initial_state.to(compute)
+        y, final = _ssd(*(t.to(compute) for t in (x, dt, A, B, C)), chunk, state)
+    return y.to(x.dtype), final
+
+
+class RMSNormGated(nn.Module):
+    """``mamba_ssm``'s gated RMSNorm (gate before norm): rmsnorm(y * silu(z)) * weight, per group
+    of ``group_size`` channels, computed in float32 and returned in y's dtype."""
+
+    def __init__(self, d: int, eps: float = 1e-5, group_size: int | None = None) -> None:
+        super().__init__()
+        self.eps, self.group_size = eps, group_size or d
+        self.weight = nn.Parameter(torch.ones(d))
+
+    def forward(self, y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        gated = rearrange(y.float() * F.silu(z.float()), "... (g k) -> ... g k", k=self.group_size)
+        normed = gated * torch.rsqrt(gated.square().mean(-1, keepdim=True) + self.eps)
+        return (rearrange(normed, "... g k -> ... (g k)") * self.weight.float()).to(y.dtype)
+
+
+class Mamba2(nn.Module):
+    """The Mamba-2 mixer (``mamba_ssm.modules.mamba2.Mamba2``): (batch, L, d_model) -> same.
+
+    ``in_proj`` gives [z, x, B, C, dt]; a causal depthwise conv + SiLU runs over [x, B, C]; the
+    SSD scan with a scalar decay per head follows, plus the ``D`` skip; then the gated RMSNorm with
+    z and ``out_proj``.
+
+    Args:
+        d_model: token width.
+        d_state: SSM state size N (64 is Mamba-2's usual; smaller, e.g. 16, also works).
+        d_conv: width of the causal depthwise convolution.
+        expand: d_inner = expand * d_model, which must divide by ``headdim``.
+        headdim: channels per head P; nheads = d_inner / headdim.
+        ngroups: groups of heads sharing B and C; must divide nheads.
+        chunk_size: tokens per chunk of the SSD scan.
+        bidirectional: also scan the reversed sequence with its own conv1d_b / dt_bias_b /
+            A_b_log / D_b (``in_proj`` and ``norm`` are shared) and average the two scans before
+            the gated norm; for tokens without a causal order.
+        A_init_range: A = -U(A_init_range) per head, stored as ``A_log``.
+    """
+
+    def __init__(
+        self,
+        d_model: int,
+        d_state: int = 64,
+        d_conv: int = 4,
+        expand: int = 2,
+        headdim: int = 64,
+        ngroups: int = 1,
+        chunk_size: int = 64,
+        *,
+        bidirectional: bool = False,
+        A_init_range: tuple[float, float] = (1.0, 16.0),
+        dt_min: float = 0.001,
+        dt_max: float = 0.1,
+        dt_init_floor: float = 1e-4,
+    ) -> None:
+        super().__init__()
+        self.d_model, self.d_state, self.d_conv = d_model, d_state, d_conv
+        self.d_inner = expand * d_model
+        if self.d_inner % headdim or (self.d_inner // headdim) % ngroups:
+            raise ValueError(
+                f"Mamba2: d_inner = expand * d_model = {self.d_inner} must divide by headdim={headdim} "
+                f"into a number of heads that divides by ngroups={ngroups}"
+            )
+        self.headdim, self.ngroups, self.chunk_size = headdim, ngroups, chunk_size
+        self.nheads = self.d_inner // headdim
+        self.bidirectional = bidirectional
+        self.conv_dim = self.d_inner + 2 * ngroups * d_state
+        self.in_proj = nn.Linear(d_model, self.d_inner + self.conv_dim + self.nheads, bias=False)
+        self.act = nn.SiLU()
+        for suffix in ("", "_b") if bidirectional else ("",):
+            conv = nn.Conv1d(self.conv_dim, self.conv_dim, d_conv, groups=self.conv_dim, padding=d_conv - 1)
+            dt = torch.exp(torch.rand(self.nheads) * (math.log(dt_max) - math.log(dt_min)) + math.log(dt_min))
+            dt = dt.clamp(min=dt_init_floor)
+            dt_bias = nn.Parameter(dt + torch.log(-torch.expm1(-dt)))  # softplus(dt_bias) = dt
+            A_log = nn.Parameter(torch.log(torch.empty(self.nheads).uniform_(*A_init_range)))
+            D = nn.Parameter(torch.ones(self.nheads))
+            for parameter in (dt_bias, A_log, D):
+                parameter._no_weight_decay = True
+            setattr(self, f"conv1d{suffix}", conv)
+            setattr(self, f"dt_bias{suffix}", dt_bias)
+            setattr(self, "A_log" if not suffix else "A_b_log", A_log)  # as our Mamba's A_b_log
+            setattr(self, f"D{suffix}", D)
+        self.norm = RMSNormGated(self.d_inner, eps=1e-5, group_size=self.d_inner // ngroups)
+        self.out_proj = nn.Linear(self.d_inner, d_model, bias=False)
+
+    def _split_xbc(self, xbc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(..., conv_dim) -> x (..., h, p), B and C (..., g, n)."""
+        size = self.ngroups * self.d_state
+        x, B, C = torch.split(xbc, [self.d_inner, size, size], dim=-1)
+        return (
+            rearrange(x, "... (h p) -> ... h p", p=self.headdim),
+            rearrange(B, "... (g n) -> ... g n", g=self.ngroups),
+            rearrange(C, "... (g n) -> ... g n", g=self.ngroups),
+        )
+
+    def _direction(self, xbc: torch.Tensor, dt: torch.Tensor, suffix: str) -> torch.Tensor:
+        """One scan direction: xbc (b, L, conv_dim), raw dt (b, L, h) -> y + D x (b, L, d_inner)."""
+        length = xbc.shape[1]
+        conv = getattr(self, f"conv1d{suffix}")
+        xbc = self.act(conv(rearrange(xbc, "b l d -> b d l"))[..., :length])
+        x, B, C = self._split_xbc(rearrange(xbc, "b d l -> b l d"))
+        dt = F.softplus(dt.float() + getattr(self, f"dt_bias{suffix}").float())
+        A = -torch.exp(getattr(self, "A_log" if not suffix else "A_b_log").float())
+        y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size)
+        y = y + x * getattr(self, f"D{suffix}").to(x.dtype)[:, None]
+        return rearrange(y, "b l h p -> b l (h p)")
+
+    def forward(self, hidden_states: torch.Tensor) -> torch.Tensor:
+        """(batch, L, d_model) -> (batch, L, d_model)."""
+        z, xbc, dt = torch.split(self.in_proj(hidden_states), [self.d_inner, self.conv_dim, self.nheads], -1)
+        y = self._direction(xbc, dt, "")
+        if self.bidirectional:
+            y_b = self._direction(xbc.flip(1), dt.flip(1), "_b").flip(1)
+            y = (y + y_b) / 2
+        return self.out_proj(self.norm(y, z).to(hidden_states.dtype))
+
+    def allocate_inference_cache(
+        self, batch: int, device: torch.device | None = None, dtype: torch.dtype | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Zero (conv_state (batch, conv_dim, d_conv), ssm_state (batch, nheads, headdim, d_state))."""
+        conv_state = torch.zeros(batch, self.conv_dim, self.d_conv, device=device, dtype=dtype)
+        ssm_state = torch.zeros(
+            batch, self.nheads, self.headdim, self.d_state, device=device, dtype=torch.float32
+        )
+        return conv_state, ssm_state
+
+    def step(
+        self, hidden_states: torch.Tensor, conv_state: torch.Tensor, ssm_state: torch.Tensor
+    ) -> torch.Tensor:
+        """One token (batch, 1, d_model) -> (batch, 1, d_model), updating the states in place.
+
+        Only the unidirectional mixer has a token-by-token form.
+        """
+        if self.bidirectional:
+            raise ValueError("step: a bidirectional Mamba2 sees the whole sequence; use forward()")
+        projected = self.in_proj(hidden_states.squeeze(1))
+        z, xbc, dt = torch.split(projected, [self.d_inner, self.conv_dim, self.nheads], dim=-1)
+        conv_state.copy_(torch.roll(conv_state, shifts=-1, dims=-1))
+        conv_state[:, :, -1] = xbc
+        weight = rearrange(self.conv1d.weight, "d 1 w -> d w")
+        x, B, C = self._split_xbc(self.act((conv_state * weight).sum(-1) + self.conv1d.bias).float())
+        repeats = self.nheads // self.ngroups
+        B = repeat(B, "b g n -> b (g r) n", r=repeats)
+        C = repeat(C, "b g n -> b (g r) n", r=repeats)
+        dt = F.softplus(dt.float() + self.dt_bias.float())  # (b, h)
+        decay = torch.exp(dt * -torch.exp(self.A_log.float()))[..., None, None]
+        ssm_state.copy_(decay * ssm_state + torch.einsum("bh,bhp,bhn->bhpn", dt, x, B))
+        y = torch.einsum("bhpn,bhn->bhp", ssm_state, C) + self.D.float()[:, None] * x
+        y = self.norm(rearrange(y, "b h p -> b (h p)"), z)
+        return self.out_proj(y.to(hidden_states.dtype)).unsqueeze(1)
