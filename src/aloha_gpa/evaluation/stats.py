@@ -1,0 +1,22 @@
+"""Confidence intervals for success rates measured over a handful of episodes."""
+
+from __future__ import annotations
+
+import math
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial rate (95% for ``z=1.96``).
+
+    Unlike the normal approximation it stays inside [0, 1] and is not empty at 0/n or n/n, which
+    matters for the 20..50 episodes a policy is evaluated on.
+    """
+    if n <= 0:
+        raise ValueError(f"n: expected at least one episode, got {n}")
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes: expected 0..{n}, got {successes}")
+    p = successes / n
+    denominator = 1 + z * z / n
+    center = (p + z * z / (2 * n)) / denominator
+    half = z / denominator * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, center - half), min(1.0, center + half)

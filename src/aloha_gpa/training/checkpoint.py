@@ -1,0 +1,229 @@
+"""Checkpoints as safetensors + JSON (never pickles), written atomically.
+
+A checkpoint is a folder:
+
+- ``model.safetensors``: the policy's state_dict (network, frozen grasp trunk, Normalizer);
+- ``config.json``: the :class:`TrainConfig`, the data it was trained on, the step;
+- ``optimizer.safetensors`` + ``trainer.json`` (resumable checkpoints only): the optimiser's
+  tensors and the rest of its state, the schedule, the RNG states, the step and the best
+  validation loss.
+
+A run folder keeps ``checkpoints/step_NNNNNNN``, ``checkpoints/last`` and ``checkpoints/best``.
+:func:`load_policy` takes a run folder (``best``, else ``last``) or one checkpoint folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.models import Policy, build_policy
+from aloha_gpa.models.gpa import GraspPoseDetector
+from aloha_gpa.models.policy import InferenceConfig
+from aloha_gpa.training.config import TrainConfig
+
+MODEL_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+OPTIMIZER_FILE = "optimizer.safetensors"
+TRAINER_FILE = "trainer.json"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint folder that is missing, incomplete or unreadable; the message names the file."""
+
+
+def write_json(path: Path, payload: Any) -> None:
+    """Write JSON atomically (temporary file, then rename)."""
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(json.dumps(payload, indent=2, sort_keys=True))
+    os.replace(temporary, path)
+
+
+def read_json(path: Path) -> Any:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: file not found")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise CheckpointError(f"{path}: not valid JSON ({error})") from None
+
+
+def read_tensors(path: Path) -> dict[str, torch.Tensor]:
+    if not path.is_file():
+        raise CheckpointError(f"{path}: file not found")
+    try:
+        return load_file(path)
+    except (SafetensorError, OSError) as error:
+        raise CheckpointError(f"{path}: not a readable safetensors file ({error})") from None
+
+
+def _plain_tensors(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {key: value.detach().cpu().contiguous().clone() for key, value in state.items()}
+
+
+def optimizer_to_files(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Split an optimiser state_dict into its tensors and a JSON-able rest."""
+    tensors, per_parameter = {}, {}
+    for index, values in state["state"].items():
+        per_parameter[str(index)] = {}
+        for name, value in values.items():
+            if isinstance(value, torch.Tensor):
+                tensors[f"{index}.{name}"] = value
+            else:
+                per_parameter[str(index)][name] = value
+    return _plain_tensors(tensors), {"param_groups": state["param_groups"], "scalars": per_parameter}
+
+
+def optimizer_from_files(tensors: dict[str, torch.Tensor], rest: dict[str, Any]) -> dict[str, Any]:
+    """Inverse of :func:`optimizer_to_files`."""
+    state: dict[int, dict[str, Any]] = {int(i): dict(v) for i, v in rest["scalars"].items()}
+    for key, value in tensors.items():
+        index, name = key.split(".", 1)
+        state.setdefault(int(index), {})[name] = value
+    return {"state": state, "param_groups": rest["param_groups"]}
+
+
+@dataclass
+class TrainerState:
+    """What a resumable checkpoint holds besides the model."""
+
+    step: int
+    optimizer: dict[str, Any]
+    scheduler: dict[str, Any]
+    rng: torch.Tensor
+    best_val_loss: float | None
+
+
+def save_checkpoint(
+    folder: Path,
+    policy: Policy,
+    config: TrainConfig,
+    data_info: dict[str, Any],
+    step: int,
+    trainer: TrainerState | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write a checkpoint folder atomically: built beside it, then renamed into place."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    building = folder.with_name(f".{folder.name}.building")
+    shutil.rmtree(building, ignore_errors=True)
+    building.mkdir()
+    save_file(_plain_tensors(policy.state_dict()), building / MODEL_FILE)
+    meta = {"format_version": FORMAT_VERSION, "step": step, "train": config.to_dict(), "data": data_info}
+    write_json(building / CONFIG_FILE, {**meta, **(extra or {})})
+    if trainer is not None:
+        tensors, rest = optimizer_to_files(trainer.optimizer)
+        save_file({**tensors, "__rng__": trainer.rng.clone()}, building / OPTIMIZER_FILE)
+        payload = {
+            "step": trainer.step,
+            "optimizer": rest,
+            "scheduler": trainer.scheduler,
+            "best_val_loss": trainer.best_val_loss,
+        }
+        write_json(building / TRAINER_FILE, payload)
+    old = folder.with_name(f".{folder.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if folder.exists():
+        os.replace(folder, old)
+    os.replace(building, folder)
+    shutil.rmtree(old, ignore_errors=True)
+    return folder
+
+
+def load_trainer_state(folder: Path) -> TrainerState:
+    """The optimiser / schedule / RNG state of a resumable checkpoint."""
+    rest = read_json(folder / TRAINER_FILE)
+    tensors = read_tensors(folder / OPTIMIZER_FILE)
+    rng = tensors.pop("__rng__", None)
+    if rng is None:
+        raise CheckpointError(f"{folder / OPTIMIZER_FILE}: no RNG state (__rng__)")
+    return TrainerState(
+        step=int(rest["step"]),
+        optimizer=optimizer_from_files(tensors, rest["optimizer"]),
+        scheduler=rest["scheduler"],
+        rng=rng,
+        best_val_loss=rest["best_val_loss"],
+    )
+
+
+def resolve_checkpoint(path: str | os.PathLike) -> Path:
+    """A checkpoint folder from a run folder (its ``best``, else ``last``) or a checkpoint folder."""
+    path = Path(path)
+    if (path / "checkpoints").is_dir():
+        for name in ("best", "last"):
+            if (path / "checkpoints" / name).is_dir():
+                return path / "checkpoints" / name
+        raise CheckpointError(f"{path}: the run has no best or last checkpoint yet")
+    if (path / MODEL_FILE).exists() or (path / CONFIG_FILE).exists():
+        return path
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such run or checkpoint folder")
+    raise CheckpointError(f"{path}: neither a checkpoint ({MODEL_FILE}) nor a run folder (checkpoints/)")
+
+
+def read_checkpoint_config(folder: Path) -> dict[str, Any]:
+    meta = read_json(folder / CONFIG_FILE)
+    for key in ("train", "data", "step"):
+        if key not in meta:
+            raise CheckpointError(f"{folder / CONFIG_FILE}: missing field {key!r}")
+    return meta
+
+
+def load_policy(
+    path: str | os.PathLike, *, temporal_ensemble: float | None = None, bf16: bool | None = None
+) -> tuple[Policy, dict[str, Any]]:
+    """The trained policy of a run or checkpoint folder, in eval mode, and its metadata.
+
+    Args:
+        path: run folder or checkpoint folder.
+        temporal_ensemble: ACT's temporal-ensembling coefficient m (``None``: the action queue).
+        bf16: override the run's bf16 inference setting.
+
+    Returns:
+        (policy, info) where ``info`` holds ``task``, ``control_hz``, ``cameras``, ``image_size``
+        (what the policy was trained on), ``fast_render``, ``physics``, ``policy``, ``step`` and
+        ``checkpoint``.
+    """
+    folder = resolve_checkpoint(path)
+    meta = read_checkpoint_config(folder)
+    try:
+        config = TrainConfig.from_dict(meta["train"])
+    except (TypeError, KeyError, ValueError) as error:
+        raise CheckpointError(f"{folder / CONFIG_FILE}: invalid training configuration ({error})") from None
+    inference = config.model.inference
+    config.model.inference = InferenceConfig(
+        n_action_steps=inference.n_action_steps,
+        temporal_ensemble_coeff=temporal_ensemble,
+        bf16=inference.bf16 if bf16 is None else bf16,
+    )
+    detector = None
+    if config.policy.startswith("gpa_"):  # its weights come with the policy's state_dict
+        detector = GraspPoseDetector(len(config.model.act.cameras))
+    policy = build_policy(config.policy, config.model, Normalizer(), detector)
+    state = read_tensors(folder / MODEL_FILE)
+    missing, unexpected = policy.load_state_dict(state, strict=False)
+    if missing or unexpected:
+        raise CheckpointError(
+            f"{folder / MODEL_FILE}: does not match a {config.policy!r} policy "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+        )
+    info = {
+        **meta["data"],
+        "image_size": tuple(config.image_size),
+        "cameras": tuple(config.model.act.cameras),
+        "policy": config.policy,
+        "step": meta["step"],
+        "checkpoint": str(folder),
+    }
+    return policy.eval(), info

@@ -1,0 +1,137 @@
+"""``aloha-gpa train`` and ``aloha-gpa pretrain-grasp``: argument parsing around the library calls."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.training.config import PRESETS
+
+
+def _image_size(text: str) -> tuple[int, int]:
+    try:
+        height, width = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH such as 120x160, got {text!r}") from None
+    return height, width
+
+
+def add_commands(commands: argparse._SubParsersAction) -> None:
+    """Register ``train`` and ``pretrain-grasp``."""
+    train = commands.add_parser("train", help="train a policy on recorded demonstrations")
+    train.add_argument("--policy", choices=POLICY_NAMES, help="required unless --resume")
+    train.add_argument("--data", type=Path, help="folder of episodes (required unless --resume)")
+    train.add_argument("--preset", choices=PRESETS, default="cpu")
+    train.add_argument("--out", type=Path, help="run folder (default runs/<policy>_<data folder>)")
+    train.add_argument("--resume", type=Path, metavar="RUN", help="continue this run folder")
+    train.add_argument("--steps", type=int, help="total optimiser steps (a resumed run may extend)")
+    train.add_argument("--batch-size", type=int)
+    train.add_argument("--lr", type=float)
+    train.add_argument("--lr-backbone", type=float)
+    train.add_argument("--image-size", type=_image_size, help="HxW frames are resized to")
+    train.add_argument("--chunk-size", type=int)
+    train.add_argument("--cameras", nargs="+", default=["top"], metavar="CAMERA")
+    train.add_argument("--seed", type=int)
+    train.add_argument("--workers", type=int, dest="num_workers", help="DataLoader workers")
+    train.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None, help="bf16 autocast")
+    train.add_argument("--ram-mixer", choices=("mamba", "mamba2"), help="the RAM's sequence mixer")
+    train.add_argument("--backbone-weights", help="local ResNet18 weights file (e.g. ImageNet)")
+    train.add_argument("--grasp-checkpoint", type=Path, help="pretrained detector folder (gpa_*)")
+    train.add_argument(
+        "--pretrain-grasp", action="store_true", help="gpa_*: pretrain the detector first (into RUN/grasp)"
+    )
+    train.set_defaults(run=_run_train)
+
+    grasp = commands.add_parser("pretrain-grasp", help="pretrain the GPA grasp-pose detector")
+    grasp.add_argument("--data", type=Path, required=True)
+    grasp.add_argument("--preset", choices=PRESETS, default="cpu")
+    grasp.add_argument("--out", type=Path, help="detector folder (default runs/grasp_<data folder>)")
+    grasp.add_argument("--steps", type=int)
+    grasp.add_argument("--batch-size", type=int)
+    grasp.add_argument("--image-size", type=_image_size)
+    grasp.add_argument("--cameras", nargs="+", default=["top"], metavar="CAMERA")
+    grasp.add_argument("--seed", type=int)
+    grasp.set_defaults(run=_run_pretrain_grasp)
+
+
+def _print_detector(meta: dict, out: Path) -> None:
+    errors = meta["validation"]
+    print(
+        f"grasp detector: {meta['train_frames']} train / {meta['val_frames']} val frames; validation "
+        f"position error {100 * errors['position_error_m']:.1f} cm, rotation (6-D L1 per entry) "
+        f"{errors['rotation_error']:.3f}, validity accuracy {errors['validity_accuracy']:.1%}"
+    )
+    print(f"detector: {out}")
+
+
+def _run_pretrain_grasp(args: argparse.Namespace) -> None:
+    from aloha_gpa.training import make_grasp_config, pretrain_grasp
+
+    out = args.out or Path("runs") / f"grasp_{args.data.name}"
+    config = make_grasp_config(
+        args.data,
+        out,
+        preset=args.preset,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        image_size=args.image_size,
+        seed=args.seed,
+    )
+    _print_detector(pretrain_grasp(config, cameras=tuple(args.cameras)), out)
+
+
+def _run_train(args: argparse.Namespace) -> None:
+    from aloha_gpa.training import (
+        load_run_config,
+        make_grasp_config,
+        make_train_config,
+        pretrain_grasp,
+        train,
+    )
+
+    if args.resume is not None:
+        config = load_run_config(args.resume)
+        if args.steps is not None:
+            config.steps = args.steps
+        print(f"resuming {args.resume} ({config.policy}) up to step {config.steps}")
+    else:
+        if args.policy is None or args.data is None:
+            raise ValueError("train: --policy and --data are required (or --resume RUN)")
+        out = args.out or Path("runs") / f"{args.policy}_{args.data.name}"
+        model = {
+            "chunk_size": args.chunk_size,
+            "ram_mixer": args.ram_mixer,
+            "backbone_weights": args.backbone_weights,
+        }
+        config = make_train_config(
+            args.policy,
+            args.data,
+            out,
+            preset=args.preset,
+            cameras=tuple(args.cameras),
+            model_overrides={k: v for k, v in model.items() if v is not None},
+            steps=args.steps,
+            batch_size=args.batch_size,
+            lr=args.lr,
+            lr_backbone=args.lr_backbone,
+            image_size=args.image_size,
+            seed=args.seed,
+            num_workers=args.num_workers,
+            bf16=args.bf16,
+            grasp_checkpoint=str(args.grasp_checkpoint) if args.grasp_checkpoint else None,
+        )
+        if args.pretrain_grasp and config.policy.startswith("gpa_") and config.grasp_checkpoint is None:
+            grasp_out = Path(config.out) / "grasp"
+            grasp = make_grasp_config(
+                config.data, grasp_out, preset=config.preset, image_size=config.image_size, seed=config.seed
+            )
+            _print_detector(pretrain_grasp(grasp, cameras=config.model.act.cameras), grasp_out)
+            config.grasp_checkpoint = str(grasp_out)
+    summary = train(config, resume=args.resume is not None)
+    best = f"{summary.best_val_loss:.4f}" if summary.best_val_loss is not None else "-"
+    print(
+        f"trained {config.policy} to step {summary.step} in {summary.seconds / 60:.1f} min "
+        f"({summary.seconds_per_step:.3f} s/step); last train loss {summary.train_loss:.4f}, best val {best}"
+    )
+    print(f"run: {summary.run} (checkpoints/, metrics.jsonl, loss_curve.png)")

@@ -1,0 +1,337 @@
+"""``train``: one policy on one data folder, resumable, single-process or DDP under ``torchrun``.
+
+The run folder holds ``config.json`` (what was asked), ``metrics.jsonl`` (one line per logged
+step and per validation), ``loss_curve.png`` and ``checkpoints/`` (``step_NNNNNNN``, ``last``,
+``best`` by validation loss). A resumed run restores model, optimiser, schedule, the torch RNG and
+the step, and the batch order depends only on the step (``StepBatchSampler``), so it continues the
+loss curve of an uninterrupted run exactly (single process; under DDP each rank's dropout RNG
+restarts from the seed).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Subset
+from tqdm import tqdm
+
+from aloha_gpa.data.dataset import DemoDataset, split_episodes
+from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.models import Policy, build_policy
+from aloha_gpa.training.checkpoint import (
+    CheckpointError,
+    TrainerState,
+    load_trainer_state,
+    read_json,
+    read_tensors,
+    save_checkpoint,
+    write_json,
+)
+from aloha_gpa.training.config import TrainConfig
+from aloha_gpa.training.data import StepBatchSampler, episode_files, recording_info
+from aloha_gpa.training.grasp import load_detector
+from aloha_gpa.training.plots import plot_loss_curves
+
+RUN_CONFIG = "config.json"
+METRICS = "metrics.jsonl"
+
+
+@dataclass
+class TrainSummary:
+    """Where a run ended and how it went; ``policy`` is the trained policy (in train mode)."""
+
+    run: Path
+    policy: Policy
+    step: int
+    train_loss: float
+    best_val_loss: float | None
+    seconds: float
+    seconds_per_step: float
+
+
+@dataclass
+class _Distributed:
+    rank: int = 0
+    world_size: int = 1
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _setup_distributed() -> _Distributed:
+    """Join the process group that ``torchrun`` describes in the environment (if any)."""
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    cuda = torch.cuda.is_available()
+    if world_size == 1:
+        return _Distributed(device=torch.device("cuda" if cuda else "cpu"))
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if cuda else "gloo")
+    rank = dist.get_rank()
+    if cuda:
+        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local_rank)
+        return _Distributed(rank, world_size, torch.device("cuda", local_rank))
+    return _Distributed(rank, world_size)
+
+
+def _decays(name: str, parameter: nn.Parameter) -> bool:
+    """Weight decay only on weight matrices / kernels, not on norms, biases or SSM A and D."""
+    return parameter.dim() >= 2 and not getattr(parameter, "_no_weight_decay", False) and "norm" not in name
+
+
+def make_optimizer(policy: Policy, config: TrainConfig) -> torch.optim.AdamW:
+    """AdamW with the ResNet trunk at ``lr_backbone`` and weight decay on matrices only."""
+    groups: dict[tuple[bool, bool], list[nn.Parameter]] = {}
+    for name, parameter in policy.network.named_parameters():
+        if not parameter.requires_grad:
+            continue  # the frozen grasp trunk
+        backbone = name.startswith("tokenizer.trunk.")
+        groups.setdefault((backbone, _decays(name, parameter)), []).append(parameter)
+    return torch.optim.AdamW(
+        [
+            {
+                "params": params,
+                "lr": config.lr_backbone if backbone else config.lr,
+                "weight_decay": config.weight_decay if decay else 0.0,
+                "name": f"{'backbone' if backbone else 'network'}{'' if decay else '_no_decay'}",
+            }
+            for (backbone, decay), params in sorted(groups.items())
+        ]
+    )
+
+
+def make_schedule(optimizer: torch.optim.Optimizer, config: TrainConfig) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up, then constant or cosine decay to zero at ``config.steps``."""
+    warmup, total, cosine = config.warmup_steps, config.steps, config.schedule == "cosine"
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        if not cosine:
+            return 1.0
+        progress = min(1.0, (step - warmup) / max(1, total - warmup))
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    return {key: value.to(device, non_blocking=True) for key, value in batch.items()}
+
+
+def _validation_batches(dataset: DemoDataset, config: TrainConfig) -> DataLoader:
+    """A fixed, evenly spread subset of the validation items."""
+    count = min(len(dataset), config.val_batches * config.batch_size)
+    items = np.linspace(0, len(dataset) - 1, count).round().astype(int).tolist()
+    return DataLoader(Subset(dataset, items), batch_size=config.batch_size, shuffle=False)
+
+
+@torch.no_grad()
+def validation_loss(policy: Policy, loader: DataLoader, device: torch.device, seed: int) -> float:
+    """Mean loss over the fixed validation batches, with its own RNG (training's is untouched)."""
+    was_training = policy.training
+    policy.eval()
+    losses = []
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(seed)
+        for batch in loader:
+            loss, _ = policy(_to(batch, device))
+            losses.append(float(loss))
+    policy.train(was_training)
+    return float(np.mean(losses))
+
+
+class _Metrics:
+    """Appends JSON lines to ``metrics.jsonl``; on resume, drops lines past the resumed step."""
+
+    def __init__(self, path: Path, resume_step: int | None) -> None:
+        self.path = path
+        if resume_step is not None and path.exists():
+            kept = [line for line in path.read_text().splitlines() if json.loads(line)["step"] <= resume_step]
+            temporary = path.with_name(f".{path.name}.tmp")
+            temporary.write_text("".join(line + "\n" for line in kept))
+            os.replace(temporary, path)
+        elif resume_step is None:
+            path.write_text("")
+
+    def write(self, record: dict[str, Any]) -> None:
+        with self.path.open("a") as file:
+            file.write(json.dumps(record) + "\n")
+
+
+def _data_info(config: TrainConfig, resume: bool) -> dict[str, Any]:
+    """The data's recording info; checks that the run folder fits the request."""
+    run = Path(config.out)
+    if resume:
+        return read_json(check_resumable(run) / RUN_CONFIG)["data"]
+    if (run / "checkpoints").exists():
+        raise ValueError(f"{run}: already holds a training run; pass --resume {run} or choose another --out")
+    return recording_info(config.data)
+
+
+def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = True) -> TrainSummary:
+    """Train ``config.policy`` on ``config.data`` into the run folder ``config.out``.
+
+    With ``resume=True`` the run continues from ``checkpoints/last`` of ``config.out``; pass the
+    run's own configuration (:func:`load_run_config`), with ``steps`` raised to extend it.
+    """
+    started = time.perf_counter()
+    data_info = _data_info(config, resume)
+    env = _setup_distributed()
+    run = Path(config.out)
+    cameras = config.model.act.cameras
+    missing = [c for c in cameras if c not in data_info["cameras"]]
+    if missing:
+        raise ValueError(f"cameras: {missing} not recorded in {config.data} (has {data_info['cameras']})")
+    train_files, val_files = split_episodes(
+        episode_files(config.data), val_fraction=config.val_fraction, seed=config.seed
+    )
+    chunk = config.model.act.chunk_size
+    train_set = DemoDataset(train_files, chunk_size=chunk, cameras=cameras, image_size=config.image_size)
+    val_set = DemoDataset(val_files, chunk_size=chunk, cameras=cameras, image_size=config.image_size)
+
+    torch.manual_seed(config.seed)
+    detector = None
+    if config.policy.startswith("gpa_"):
+        detector = load_detector(config.grasp_checkpoint, cameras=cameras, image_size=config.image_size)
+    policy = build_policy(config.policy, config.model, Normalizer.from_episodes(train_files), detector)
+    policy.to(env.device)
+    optimizer = make_optimizer(policy, config)
+    schedule = make_schedule(optimizer, config)
+    step, best_val = 0, None
+    if resume:
+        last = run / "checkpoints" / "last"
+        policy.load_state_dict(read_tensors(last / "model.safetensors"))
+        state = load_trainer_state(last)
+        optimizer.load_state_dict(state.optimizer)
+        schedule.load_state_dict(state.scheduler)
+        torch.set_rng_state(state.rng)
+        step, best_val = state.step, state.best_val_loss
+    if step >= config.steps:
+        raise ValueError(f"steps: the run is already at step {step}; pass a larger --steps to continue")
+    if env.world_size > 1:
+        torch.manual_seed(config.seed + 1000 * env.rank + step)  # each rank its own dropout noise
+    model: nn.Module = policy
+    if env.world_size > 1:
+        model = DistributedDataParallel(
+            policy, device_ids=[env.device.index] if env.device.type == "cuda" else None
+        )
+
+    if env.main:
+        run.mkdir(parents=True, exist_ok=True)
+        write_json(run / RUN_CONFIG, {"train": config.to_dict(), "data": data_info})
+    metrics = _Metrics(run / METRICS, step if resume else None) if env.main else None
+    sampler = StepBatchSampler(
+        len(train_set),
+        config.batch_size,
+        seed=config.seed,
+        start_step=step,
+        rank=env.rank,
+        world_size=env.world_size,
+    )
+    loader = DataLoader(
+        train_set,
+        batch_sampler=sampler,
+        num_workers=config.num_workers,
+        generator=torch.Generator().manual_seed(config.seed),
+        pin_memory=env.device.type == "cuda",
+    )
+    val_loader = _validation_batches(val_set, config)
+
+    def checkpoint(name: str, resumable: bool = True) -> None:
+        trainer_state = None
+        if resumable:
+            trainer_state = TrainerState(
+                step, optimizer.state_dict(), schedule.state_dict(), torch.get_rng_state(), best_val
+            )
+        save_checkpoint(run / "checkpoints" / name, policy, config, data_info, step, trainer_state)
+
+    first_step, loss_value = step, float("nan")
+    progress = tqdm(
+        total=config.steps,
+        initial=step,
+        desc=f"train {config.policy}",
+        unit="step",
+        disable=not (show_progress and env.main),
+    )
+    policy.train()
+    loop_started = time.perf_counter()
+    for batch in loader:
+        loss, values = model(_to(batch, env.device))
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = float(nn.utils.clip_grad_norm_(policy.parameters(), config.grad_clip))
+        optimizer.step()
+        schedule.step()
+        step += 1
+        loss_value = values["loss"]
+        progress.update(1)
+        progress.set_postfix(loss=f"{loss_value:.3f}", val=f"{best_val:.3f}" if best_val is not None else "-")
+        if metrics is not None and (step % config.log_every == 0 or step == config.steps):
+            lr = optimizer.param_groups[-1]["lr"]
+            metrics.write(
+                {
+                    "step": step,
+                    **values,
+                    "grad_norm": grad_norm,
+                    "lr": lr,
+                    "time_s": time.perf_counter() - started,
+                }
+            )
+        if step % config.val_every == 0 or step == config.steps:
+            val = validation_loss(policy, val_loader, env.device, config.seed)
+            if metrics is not None:
+                metrics.write({"step": step, "val_loss": val})
+            if env.main and (best_val is None or val < best_val):
+                best_val = val
+                checkpoint("best", resumable=False)
+        if env.main and (step % config.checkpoint_every == 0 or step == config.steps):
+            if step % config.checkpoint_every == 0:
+                checkpoint(f"step_{step:07d}")
+            checkpoint("last")
+            plot_loss_curves({config.policy: run / METRICS}, run / "loss_curve.png")
+        if step >= config.steps:
+            break
+    progress.close()
+    seconds = time.perf_counter() - loop_started
+    if env.world_size > 1:
+        dist.barrier()
+    return TrainSummary(
+        run=run,
+        policy=policy,
+        step=step,
+        train_loss=loss_value,
+        best_val_loss=best_val,
+        seconds=time.perf_counter() - started,
+        seconds_per_step=seconds / max(1, step - first_step),
+    )
+
+
+def check_resumable(run: str | os.PathLike) -> Path:
+    """The run folder, if it has a ``last`` checkpoint to resume from."""
+    run = Path(run)
+    if not (run / RUN_CONFIG).is_file() or not (run / "checkpoints" / "last").is_dir():
+        raise CheckpointError(f"{run}: no run to resume (expected {RUN_CONFIG} and checkpoints/last)")
+    return run
+
+
+def load_run_config(run: str | os.PathLike) -> TrainConfig:
+    """The configuration a run folder was started with."""
+    path = check_resumable(run) / RUN_CONFIG
+    try:
+        return TrainConfig.from_dict(read_json(path)["train"])
+    except (TypeError, KeyError, ValueError) as error:
+        raise CheckpointError(f"{path}: invalid training configuration ({error})") from None

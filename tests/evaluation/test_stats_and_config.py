@@ -1,0 +1,83 @@
+"""The Wilson interval and EvalConfig's checks."""
+
+import math
+
+import pytest
+
+from aloha_gpa.evaluation import EvalConfig, wilson_interval
+
+
+def wilson_by_formula(k, n, z=1.96):
+    """Wilson's interval written out: (p + z²/2n ± z·sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n)."""
+    p = k / n
+    root = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+    return ((p + z**2 / (2 * n) - root) / (1 + z**2 / n), (p + z**2 / (2 * n) + root) / (1 + z**2 / n))
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "published"),
+    [(0, 10, (0.0, 0.2775)), (5, 10, (0.2366, 0.7634)), (10, 10, (0.7225, 1.0))],
+)
+def test_wilson_interval_matches_the_formula_and_published_values(k, n, published):
+    low, high = wilson_interval(k, n)
+    expected = wilson_by_formula(k, n)
+    assert low == pytest.approx(expected[0], abs=1e-12) and high == pytest.approx(expected[1], abs=1e-12)
+    assert (round(low, 4), round(high, 4)) == published
+    assert 0.0 <= low <= k / n <= high <= 1.0
+
+
+def test_wilson_interval_widens_with_z_and_rejects_bad_counts():
+    assert wilson_interval(5, 10, z=2.576)[0] < wilson_interval(5, 10)[0]
+    with pytest.raises(ValueError, match=r"^n: expected at least one episode, got 0$"):
+        wilson_interval(0, 0)
+    with pytest.raises(ValueError, match=r"^successes: expected 0\.\.10, got 11$"):
+        wilson_interval(11, 10)
+
+
+def test_eval_config_defaults_and_seeds():
+    config = EvalConfig("insertion", cameras=["top", "angle"])
+    assert (config.control_hz, config.episodes, config.seed, config.envs) == (50, 50, 1000, 1)
+    assert config.cameras == ("top", "angle") and config.image_size == (480, 640)
+    assert config.steps == 400 and EvalConfig("insertion", control_hz=100).steps == 800
+    assert config.seeds[:2] == [1000, 1001] and len(config.seeds) == 50
+
+
+def test_eval_config_from_training_info_takes_the_data_settings():
+    info = {
+        "task": "transfer_cube",
+        "control_hz": 100,
+        "cameras": ["top"],
+        "image_size": [240, 320],
+        "fast_render": True,
+        "physics": "current",
+        "policy": "act",
+    }
+    config = EvalConfig.from_training_info(info, control_hz=50, episodes=3)
+    assert (config.task, config.control_hz, config.episodes) == ("transfer_cube", 50, 3)
+    assert (config.cameras, config.image_size, config.fast_render, config.physics) == (
+        ("top",),
+        (240, 320),
+        True,
+        "current",
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"task": "stack"}, r"^task: unknown task 'stack'"),
+        ({"control_hz": 30}, r"^control_hz: 30; allowed: \[50, 100\]$"),
+        ({"episodes": 0}, r"^episodes: expected an integer >= 1, got 0$"),
+        ({"seed": -1}, r"^seed: expected an integer in 0\.\.2\*\*32 - episodes, got -1$"),
+        ({"cameras": ("top", "roof")}, r"^cameras: unknown camera\(s\) \['roof'\]"),
+        ({"image_size": (0, 64)}, r"^image_size: expected two positive integers"),
+        ({"physics": "mjx"}, r"^physics: unknown profile 'mjx'"),
+        ({"envs": 0}, r"^envs: expected an integer >= 1, got 0$"),
+        ({"temporal_ensemble": -0.1}, r"^temporal_ensemble: expected None or a number >= 0, got -0\.1$"),
+        ({"fast_render": "yes"}, r"^fast_render: expected True or False, got 'yes'$"),
+    ],
+)
+def test_eval_config_errors_name_the_field(overrides, message):
+    with pytest.raises(ValueError, match=message) as error:
+        EvalConfig(**{"task": "transfer_cube", **overrides})
+    assert "\n" not in str(error.value)

@@ -1,0 +1,20 @@
+"""`make demo` end to end (slow: a few minutes)."""
+
+import json
+
+import pytest
+
+from aloha_gpa import demo
+
+
+@pytest.mark.slow
+def test_demo_runs_the_whole_loop(tmp_path, capsys):
+    demo.main(["--out", str(tmp_path), "--demos", "3", "--steps", "5", "--episodes", "1"])
+    printed = capsys.readouterr().out
+    assert "$ aloha-gpa fps" in printed and "done in" in printed
+    for policy in ("act", "gpa_ram"):
+        info = json.loads((tmp_path / "eval" / policy / "eval_info.json").read_text())
+        assert len(info["episodes"]) == 1
+        assert (tmp_path / "runs" / policy / "checkpoints" / "last" / "model.safetensors").is_file()
+    assert (tmp_path / "gpa_ram_rollouts.rrd").stat().st_size > 0
+    assert len(list((tmp_path / "transfer_cube_50hz").glob("episode_*.hdf5"))) == 3

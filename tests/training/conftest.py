@@ -1,0 +1,43 @@
+"""A tiny data folder for the training tests: three synthetic 60x80 one-camera episodes."""
+
+import json
+
+import pytest
+import torch
+
+from aloha_gpa.data import write_episode
+from data.conftest import synthetic_episode  # tests/ is on sys.path (rootdir conftest)
+
+torch.set_num_threads(1)
+
+SIZE = (60, 80)  # the smoke preset's image size, so frames are used as recorded
+
+
+@pytest.fixture(scope="session")
+def data_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("episodes")
+    for index in range(3):
+        write_episode(
+            folder / f"episode_{index:03d}.hdf5",
+            synthetic_episode(24, cameras=("top",), size=SIZE, seed=index),
+        )
+    manifest = {  # as `aloha-gpa generate` writes it (the fields training reads)
+        "task": "transfer_cube",
+        "control_hz": 50,
+        "cameras": ["top"],
+        "image_size": list(SIZE),
+        "physics": "act2023",
+        "fast_render": True,
+    }
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    return folder
+
+
+@pytest.fixture(scope="session")
+def detector_folder(data_folder, tmp_path_factory):
+    """A (barely) pretrained grasp detector for the gpa_* policies."""
+    from aloha_gpa.training import make_grasp_config, pretrain_grasp
+
+    out = tmp_path_factory.mktemp("grasp")
+    pretrain_grasp(make_grasp_config(data_folder, out, preset="smoke", steps=2), show_progress=False)
+    return out

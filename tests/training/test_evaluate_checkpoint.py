@@ -1,0 +1,32 @@
+"""A trained checkpoint through ``aloha-gpa eval`` (with a rerun recording) and ``aloha-gpa fps``."""
+
+import json
+
+from aloha_gpa.cli import main as cli
+from aloha_gpa.training import make_train_config, train
+
+
+def test_eval_of_a_checkpoint_writes_results_and_a_recording(data_folder, tmp_path, capsys):
+    run = tmp_path / "run"
+    train(make_train_config("act", data_folder, run, preset="smoke", steps=2), show_progress=False)
+    out, recording = tmp_path / "eval", tmp_path / "rollout.rrd"
+    argv = ["eval", "--checkpoint", str(run), "--episodes", "1", "--out", str(out), "--rerun", str(recording)]
+    assert cli(argv) == 0
+    printed = capsys.readouterr().out
+    assert "1 touch" in printed and str(out / "eval_info.json") in printed
+    info = json.loads((out / "eval_info.json").read_text())
+    assert info["config"]["image_size"] == [60, 80] and info["config"]["fast_render"] is True
+    assert len(info["episodes"]) == 1 and info["episodes"][0]["steps"] == 400
+    assert recording.stat().st_size > 0
+
+
+def test_fps_command_prints_one_row_per_policy_and_precision(capsys):
+    argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
+    assert cli([*argv, "--threads", "1"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("act ")]
+    assert len(rows) == 2 and "fp32" in rows[0] and "bf16" in rows[1] and "GFLOP/chunk" in rows[0]
+
+
+def test_fps_command_rejects_unknown_policies(capsys):
+    assert cli(["fps", "--policies", "bc"]) == 1
+    assert "--policies: unknown ['bc']" in capsys.readouterr().err
