@@ -3,7 +3,8 @@
 For each policy: ``aloha-gpa train`` (the ``gpa_*`` ones on a detector from ``aloha-gpa
 pretrain-grasp``, trained once and shared), then ``evaluate`` on ``--episodes`` episodes from
 seed 1000 at the data's rate, cameras, image size and render quality. A finished run (its
-``last`` checkpoint at ``--steps``) is evaluated without retraining; an interrupted one resumes.
+``last`` checkpoint at ``--steps``) is not retrained, an interrupted one resumes, and a finished
+evaluation of the same step and episodes is reused.
 Prints a table; writes ``benchmarks/results/train_compare_<task>_<hz>hz.json`` and a PNG with
 every run's loss curves.
 
@@ -27,6 +28,8 @@ from aloha_gpa.training import load_policy
 from aloha_gpa.training.data import recording_info
 from aloha_gpa.training.plots import plot_loss_curves
 from common import RESULTS_DIR, machine, write_json
+
+EVAL_SEED = 1000
 
 
 def run_cli(argv: list[str]) -> None:
@@ -65,6 +68,31 @@ def training_seconds(run: Path) -> float:
     return max(r.get("time_s", 0.0) for r in records)
 
 
+def evaluation(run: Path, args: argparse.Namespace) -> tuple[dict, float]:
+    """Evaluate the run's last checkpoint (or reuse ``RUN/eval/eval_info.json`` of the same
+    episodes and step); returns the summary and the minutes it took."""
+    saved = run / "eval" / "eval_info.json"
+    if saved.is_file():
+        previous = json.loads(saved.read_text())
+        same = previous["config"]["episodes"] == args.episodes and previous.get("step") == args.steps
+        if same and previous["config"]["seed"] == EVAL_SEED:
+            print(f"{run.name}: evaluation of step {args.steps} found in {saved}, reused")
+            return previous["summary"], previous["minutes"]
+    policy, info = load_policy(run / "checkpoints" / "last")
+    config = EvalConfig.from_training_info(info, episodes=args.episodes, envs=args.envs, seed=EVAL_SEED)
+    started = time.perf_counter()
+    with torch.inference_mode():
+        result = evaluate(policy, config)
+    minutes = (time.perf_counter() - started) / 60
+    path = result.write(run / "eval")
+    temporary = path.with_suffix(".json.tmp")
+    payload = {**json.loads(path.read_text()), "step": info["step"], "minutes": minutes}
+    temporary.write_text(json.dumps(payload, indent=2))
+    temporary.replace(path)
+    print(result.format_table(), flush=True)
+    return result.summary(), minutes
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, required=True)
@@ -81,26 +109,19 @@ def main() -> None:
     rows = []
     for name in args.policies:
         run = train_policy(name, args, grasp)
-        policy, info = load_policy(run / "checkpoints" / "last")
-        config = EvalConfig.from_training_info(info, episodes=args.episodes, envs=args.envs)
-        started = time.perf_counter()
-        with torch.inference_mode():
-            result = evaluate(policy, config)
-        result.write(run / "eval")
-        summary = result.summary()
+        summary, eval_minutes = evaluation(run, args)
         rows.append(
             {
                 "policy": name,
-                "steps": info["step"],
+                "steps": args.steps,
                 "train_minutes": training_seconds(run) / 60,
-                "eval_minutes": (time.perf_counter() - started) / 60,
+                "eval_minutes": eval_minutes,
                 "best_val_loss": json.loads((run / "checkpoints" / "last" / "trainer.json").read_text())[
                     "best_val_loss"
                 ],
                 "summary": summary,
             }
         )
-        print(result.format_table(), flush=True)
     stage_names = list(rows[0]["summary"]["stages"])
     print(f"\n{data['task']} {data['control_hz']} Hz, {data['episodes']} demos, preset {args.preset}, "
           f"{args.steps} steps, {args.episodes} eval episodes (seeds 1000..)")  # fmt: skip

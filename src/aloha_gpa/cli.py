@@ -8,18 +8,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from aloha_gpa import envs
+from aloha_gpa.argtypes import image_size
 from aloha_gpa.constants import CAMERAS
 from aloha_gpa.data import schema
 from aloha_gpa.data.episode import EpisodeFormatError
 from aloha_gpa.training.commands import add_commands as add_training_commands
-
-
-def _image_size(text: str) -> tuple[int, int]:
-    try:
-        height, width = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH such as 480x640, got {text!r}") from None
-    return height, width
 
 
 def _add_generate(commands: argparse._SubParsersAction) -> None:
@@ -28,7 +21,7 @@ def _add_generate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--episodes", type=int, default=50, help="episodes to write (default 50)")
     parser.add_argument("--hz", type=int, default=50, choices=(50, 100), help="control rate")
     parser.add_argument("--cameras", nargs="+", default=["top"], choices=CAMERAS, metavar="CAMERA")
-    parser.add_argument("--image-size", type=_image_size, default=(480, 640), help="HxW, default 480x640")
+    parser.add_argument("--image-size", type=image_size, default=(480, 640), help="HxW, default 480x640")
     parser.add_argument("--out", type=Path, help="output folder (default data/<task>_<hz>hz)")
     parser.add_argument("--workers", type=int, default=1, help="recording processes")
     parser.add_argument("--seed", type=int, default=0, help="first seed")
@@ -200,7 +193,7 @@ def _add_fps(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser("fps", help="batch-1 inference speed of the policies on this device")
     parser.add_argument("--policies", nargs="+", default=["act", "ram", "gpa_act", "gpa_ram"], metavar="NAME")
     parser.add_argument("--cameras", type=int, nargs="+", default=[1], help="camera counts (1..4)")
-    parser.add_argument("--image-size", type=_image_size, default=(480, 640), help="HxW, default 480x640")
+    parser.add_argument("--image-size", type=image_size, default=(480, 640), help="HxW, default 480x640")
     parser.add_argument("--precision", nargs="+", choices=("fp32", "bf16"), default=["fp32", "bf16"])
     parser.add_argument("--preset", choices=("paper", "cpu"), default="paper", help="model size")
     parser.add_argument("--ram-mixer", choices=("mamba", "mamba2"), default="mamba")

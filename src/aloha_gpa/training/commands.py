@@ -5,16 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from aloha_gpa.argtypes import image_size
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.training.config import PRESETS
-
-
-def _image_size(text: str) -> tuple[int, int]:
-    try:
-        height, width = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH such as 120x160, got {text!r}") from None
-    return height, width
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
@@ -29,7 +22,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--batch-size", type=int)
     train.add_argument("--lr", type=float)
     train.add_argument("--lr-backbone", type=float)
-    train.add_argument("--image-size", type=_image_size, help="HxW frames are resized to")
+    train.add_argument("--image-size", type=image_size, help="HxW frames are resized to")
     train.add_argument("--chunk-size", type=int)
     train.add_argument("--cameras", nargs="+", default=["top"], metavar="CAMERA")
     train.add_argument("--seed", type=int)
@@ -49,7 +42,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     grasp.add_argument("--out", type=Path, help="detector folder (default runs/grasp_<data folder>)")
     grasp.add_argument("--steps", type=int)
     grasp.add_argument("--batch-size", type=int)
-    grasp.add_argument("--image-size", type=_image_size)
+    grasp.add_argument("--image-size", type=image_size)
     grasp.add_argument("--cameras", nargs="+", default=["top"], metavar="CAMERA")
     grasp.add_argument("--seed", type=int)
     grasp.set_defaults(run=_run_pretrain_grasp)
