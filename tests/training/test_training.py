@@ -173,3 +173,11 @@ def test_pretrain_grasp_reports_validation_errors(data_folder, tmp_path, capsys)
     meta = json.loads((out / "config.json").read_text())
     assert meta["val_frames"] > 0 and meta["validation"]["position_error_m"] > 0
     assert load_detector(out, cameras=("top",), image_size=SIZE).n_cameras == 1
+
+
+def test_pretrain_grasp_flag_trains_the_detector_first(data_folder, tmp_path):
+    run = tmp_path / "run"
+    argv = ["train", "--policy", "gpa_act", "--data", str(data_folder), "--preset", "smoke"]
+    assert cli([*argv, "--steps", "2", "--out", str(run), "--pretrain-grasp"]) == 0
+    assert (run / "grasp" / "model.safetensors").is_file()
+    assert load_run_config(run).grasp_checkpoint == str(run / "grasp")
