@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from pathlib import Path
+
+from aloha_gpa.files import write_json
 
 RESULTS_DIR = Path(__file__).parent / "results"
 
@@ -23,11 +24,7 @@ def machine() -> dict[str, object]:
     return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version()}
 
 
-def write_json(name: str, payload: dict) -> Path:
+def write_result(name: str, payload: dict) -> Path:
     """Write ``payload`` to ``benchmarks/results/<name>.json`` atomically."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
-    path = RESULTS_DIR / f"{name}.json"
-    temporary = path.with_suffix(".json.tmp")
-    temporary.write_text(json.dumps(payload, indent=2) + "\n")
-    temporary.replace(path)
-    return path
+    return write_json(RESULTS_DIR / f"{name}.json", payload)

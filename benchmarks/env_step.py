@@ -18,7 +18,7 @@ import numpy as np
 
 from aloha_gpa import envs
 from aloha_gpa.envs import RenderConfig
-from common import RESULTS_DIR, machine, write_json
+from common import RESULTS_DIR, machine, write_result
 
 GYM_ALOHA_IDS = {
     "transfer_cube": "gym_aloha/AlohaTransferCube-v0",
@@ -106,7 +106,9 @@ def main() -> None:
         )
     info = machine()
     print(f"machine: {info['cpu']}, {info['cores']} cores; median of {args.steps} steps after {args.warmup}")
-    path = write_json("env_step", {"machine": info, "steps": args.steps, "warmup": args.warmup, "rows": rows})
+    path = write_result(
+        "env_step", {"machine": info, "steps": args.steps, "warmup": args.warmup, "rows": rows}
+    )
     plot(rows, RESULTS_DIR / "env_step.png")
     print(f"wrote {path} and {RESULTS_DIR / 'env_step.png'}")
 

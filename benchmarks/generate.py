@@ -15,7 +15,7 @@ import tempfile
 import time
 
 from aloha_gpa.data.generate import GenerateConfig, generate
-from common import RESULTS_DIR, machine, write_json
+from common import RESULTS_DIR, machine, write_result
 
 
 def measure(episodes: int, workers: int, fast: bool) -> dict:
@@ -65,7 +65,7 @@ def main() -> None:
         )
     info = machine()
     print(f"machine: {info['cpu']}, {info['cores']} cores; {args.episodes} demos per configuration")
-    path = write_json("generate", {"machine": info, "rows": rows})
+    path = write_result("generate", {"machine": info, "rows": rows})
     plot(rows, RESULTS_DIR / "generate.png")
     print(f"wrote {path} and {RESULTS_DIR / 'generate.png'}")
 

@@ -24,7 +24,7 @@ from aloha_gpa.fps import Latency, fps_rows, matmul_peak, time_calls
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.act import TransformerEncoder
 from aloha_gpa.models.ram import RAMEncoder
-from common import RESULTS_DIR, machine, write_json
+from common import RESULTS_DIR, machine, write_result
 
 D_MODEL, LAYERS, HEADS, FFN, TOKENS_PER_VIEW = 512, 4, 8, 3200, 300
 
@@ -140,7 +140,7 @@ def main() -> None:
         "encoders": encoder_rows,
     }
     print(f"machine: {info['cpu']}, {info['cores']} cores, {args.threads} torch threads, batch 1")
-    print(f"wrote {write_json('policy_fps', payload)}")
+    print(f"wrote {write_result('policy_fps', payload)}")
     plot(policy_rows, encoder_rows, RESULTS_DIR / "policy_fps.png")
     print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
 

@@ -15,7 +15,7 @@ import time
 from aloha_gpa import envs
 from aloha_gpa.constants import MAX_REWARD
 from aloha_gpa.data.generate import rollout_scripted
-from common import machine, write_json
+from common import machine, write_result
 
 
 def main() -> None:
@@ -53,7 +53,7 @@ def main() -> None:
                     f"stages {list(r['replay_stage_counts'].values())}  ({r['seconds']:.0f} s)",
                     flush=True,
                 )
-    path = write_json("scripted_success", {"machine": machine(), "rows": rows})
+    path = write_result("scripted_success", {"machine": machine(), "rows": rows})
     print(f"wrote {path}")
 
 

@@ -23,11 +23,12 @@ import torch
 
 from aloha_gpa.cli import main as cli
 from aloha_gpa.evaluation import EvalConfig, evaluate
+from aloha_gpa.files import write_json
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.training import load_policy
 from aloha_gpa.training.data import recording_info
-from aloha_gpa.training.plots import plot_loss_curves
-from common import RESULTS_DIR, machine, write_json
+from aloha_gpa.training.plots import plot_loss_curves, read_metrics
+from common import RESULTS_DIR, machine, write_result
 
 EVAL_SEED = 1000
 
@@ -64,8 +65,7 @@ def train_policy(name: str, args: argparse.Namespace, grasp: Path) -> Path:
 
 def training_seconds(run: Path) -> float:
     """Wall time of the training loop, from the last metrics record (includes validation)."""
-    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    return max(r.get("time_s", 0.0) for r in records)
+    return max(r.get("time_s", 0.0) for r in read_metrics(run / "metrics.jsonl"))
 
 
 def evaluation(run: Path, args: argparse.Namespace) -> tuple[dict, float]:
@@ -85,10 +85,7 @@ def evaluation(run: Path, args: argparse.Namespace) -> tuple[dict, float]:
         result = evaluate(policy, config)
     minutes = (time.perf_counter() - started) / 60
     path = result.write(run / "eval")
-    temporary = path.with_suffix(".json.tmp")
-    payload = {**json.loads(path.read_text()), "step": info["step"], "minutes": minutes}
-    temporary.write_text(json.dumps(payload, indent=2))
-    temporary.replace(path)
+    write_json(path, {**json.loads(path.read_text()), "step": info["step"], "minutes": minutes})
     print(result.format_table(), flush=True)
     return result.summary(), minutes
 
@@ -143,7 +140,7 @@ def main() -> None:
     plot = plot_loss_curves(curves, RESULTS_DIR / f"{name}.png")
     info = machine()
     payload = {"machine": info, "data": data, "preset": args.preset, "steps": args.steps, "rows": rows}
-    print(f"machine: {info['cpu']}, {info['cores']} cores; wrote {write_json(name, payload)} and {plot}")
+    print(f"machine: {info['cpu']}, {info['cores']} cores; wrote {write_result(name, payload)} and {plot}")
 
 
 if __name__ == "__main__":

@@ -207,8 +207,7 @@ def _run_fps(args: argparse.Namespace) -> None:
 
     from aloha_gpa.fps import fps_rows, matmul_peak
     from aloha_gpa.models import POLICY_NAMES
-    from aloha_gpa.models.act import ACTConfig
-    from aloha_gpa.training.config import make_train_config
+    from aloha_gpa.training.config import preset_model
 
     unknown = [name for name in args.policies if name not in POLICY_NAMES]
     if unknown:
@@ -216,11 +215,7 @@ def _run_fps(args: argparse.Namespace) -> None:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     device = "cuda" if torch.cuda.is_available() else "cpu"
-    act = (
-        make_train_config("act", ".", ".", preset=args.preset).model.act
-        if args.preset == "cpu"
-        else ACTConfig()
-    )
+    act = preset_model(args.preset)
     print(
         f"{device}, {torch.get_num_threads()} threads, batch 1, {args.preset}-size model, "
         f"{args.image_size[0]}x{args.image_size[1]} images, a fresh chunk per call"

@@ -12,7 +12,6 @@ same files as an uninterrupted one.
 
 from __future__ import annotations
 
-import json
 import multiprocessing
 import os
 import resource
@@ -41,6 +40,7 @@ from aloha_gpa.data.episode import Episode, EpisodeFormatError, EpisodeInfo, sum
 from aloha_gpa.data.grasps import grasp_events
 from aloha_gpa.data.scripted import POLICIES
 from aloha_gpa.envs.rendering import RenderConfig, check_cameras, check_image_size
+from aloha_gpa.files import write_json
 
 MAX_TRIES_PER_EPISODE = 10
 """Give up when this many seeds per requested episode have been tried without enough successes."""
@@ -357,7 +357,7 @@ def generate(config: GenerateConfig, *, show_progress: bool = True) -> dict:
                 bar.set_postfix(success=f"{sum(r.success for r in records.values())}/{len(records)}")
     ordered = [records[i] for i in sorted(records)]
     manifest = _manifest(config, chosen, tried, ordered, planned_s, time.perf_counter() - start)
-    _write_json(config.out / "manifest.json", manifest)
+    write_json(config.out / "manifest.json", manifest)
     return manifest
 
 
@@ -417,9 +417,3 @@ def _manifest(
             name: metadata.version(name) for name in ("aloha-gpa", "mujoco", "dm-control", "numpy", "h5py")
         },
     }
-
-
-def _write_json(path: Path, payload: dict) -> None:
-    temporary = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    temporary.write_text(json.dumps(payload, indent=2) + "\n")
-    os.replace(temporary, path)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -14,6 +12,7 @@ from aloha_gpa.constants import MAX_REWARD
 from aloha_gpa.evaluation.config import EvalConfig
 from aloha_gpa.evaluation.stages import STAGES
 from aloha_gpa.evaluation.stats import wilson_interval
+from aloha_gpa.files import write_json
 
 INFO_FILE = "eval_info.json"
 """Name of the file :meth:`EvalResult.write` writes."""
@@ -101,11 +100,7 @@ class EvalResult:
             "summary": self.summary(),
             "episodes": [e.to_dict() for e in self.episodes],
         }
-        path = folder / INFO_FILE
-        temporary = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-        temporary.write_text(json.dumps(payload, indent=2) + "\n")
-        os.replace(temporary, path)
-        return path
+        return write_json(folder / INFO_FILE, payload)
 
     def format_table(self) -> str:
         """The per-stage, success and strict-success rates with their intervals, as text."""

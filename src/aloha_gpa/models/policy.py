@@ -16,7 +16,6 @@ bf16 autocast (the Mamba scan and the loss stay in fp32).
 
 from __future__ import annotations
 
-import contextlib
 from collections import deque
 from dataclasses import dataclass
 
@@ -65,11 +64,9 @@ class Policy(nn.Module):
         self._queue: deque[torch.Tensor] = deque()
         self.last_chunk: torch.Tensor | None = None  # the latest predicted raw chunk, for logging
 
-    def _precision(self) -> contextlib.AbstractContextManager:
-        if not self.inference.bf16:
-            return contextlib.nullcontext()
+    def _precision(self) -> torch.autocast:
         device = next(self.parameters()).device.type
-        return torch.autocast(device_type=device, dtype=torch.bfloat16)
+        return torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.inference.bf16)
 
     def reset(self) -> None:
         """Clear the action queue and the ensembler."""

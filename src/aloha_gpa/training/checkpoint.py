@@ -26,6 +26,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.files import write_json
 from aloha_gpa.models import Policy, build_policy
 from aloha_gpa.models.gpa import GraspPoseDetector
 from aloha_gpa.models.policy import InferenceConfig
@@ -40,13 +41,6 @@ FORMAT_VERSION = 1
 
 class CheckpointError(ValueError):
     """A checkpoint folder that is missing, incomplete or unreadable; the message names the file."""
-
-
-def write_json(path: Path, payload: Any) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(payload, indent=2, sort_keys=True))
-    os.replace(temporary, path)
 
 
 def read_json(path: Path) -> Any:
@@ -67,8 +61,12 @@ def read_tensors(path: Path) -> dict[str, torch.Tensor]:
         raise CheckpointError(f"{path}: not a readable safetensors file ({error})") from None
 
 
-def _plain_tensors(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return {key: value.detach().cpu().contiguous().clone() for key, value in state.items()}
+def write_tensors(path: Path, state: dict[str, torch.Tensor]) -> Path:
+    """Save tensors (on any device, in any memory layout) to a safetensors file atomically."""
+    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    save_file({key: value.detach().cpu().contiguous() for key, value in state.items()}, temporary)
+    os.replace(temporary, path)
+    return path
 
 
 def optimizer_to_files(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -81,7 +79,7 @@ def optimizer_to_files(state: dict[str, Any]) -> tuple[dict[str, torch.Tensor], 
                 tensors[f"{index}.{name}"] = value
             else:
                 per_parameter[str(index)][name] = value
-    return _plain_tensors(tensors), {"param_groups": state["param_groups"], "scalars": per_parameter}
+    return tensors, {"param_groups": state["param_groups"], "scalars": per_parameter}
 
 
 def optimizer_from_files(tensors: dict[str, torch.Tensor], rest: dict[str, Any]) -> dict[str, Any]:
@@ -119,12 +117,12 @@ def save_checkpoint(
     building = folder.with_name(f".{folder.name}.building")
     shutil.rmtree(building, ignore_errors=True)
     building.mkdir()
-    save_file(_plain_tensors(policy.state_dict()), building / MODEL_FILE)
+    write_tensors(building / MODEL_FILE, policy.state_dict())
     meta = {"format_version": FORMAT_VERSION, "step": step, "train": config.to_dict(), "data": data_info}
     write_json(building / CONFIG_FILE, {**meta, **(extra or {})})
     if trainer is not None:
         tensors, rest = optimizer_to_files(trainer.optimizer)
-        save_file({**tensors, "__rng__": trainer.rng.clone()}, building / OPTIMIZER_FILE)
+        write_tensors(building / OPTIMIZER_FILE, {**tensors, "__rng__": trainer.rng})
         payload = {
             "step": trainer.step,
             "optimizer": rest,

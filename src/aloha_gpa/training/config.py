@@ -172,6 +172,12 @@ def policy_config_from_dict(values: dict[str, Any]) -> PolicyConfig:
     return PolicyConfig(act=ACTConfig(**act), inference=InferenceConfig(**values.pop("inference")), **values)
 
 
+def preset_model(preset: str, cameras: tuple[str, ...] = ("top",)) -> ACTConfig:
+    """The ACT hyper-parameters of ``preset`` for ``cameras``."""
+    _check_preset(preset)
+    return ACTConfig(**_MODELS[preset], cameras=tuple(cameras))
+
+
 def make_train_config(
     policy: str,
     data: str,
@@ -184,16 +190,12 @@ def make_train_config(
 ) -> TrainConfig:
     """A :class:`TrainConfig` from ``preset`` with ``overrides`` (fields of TrainConfig) and
     ``model_overrides`` (fields of ACTConfig, or ``ram_*`` / ``fusion_layers`` of PolicyConfig)."""
-    _check_preset(preset)
-    act_values = {**_MODELS[preset], "cameras": tuple(cameras)}
-    policy_values: dict[str, Any] = {}
     act_fields = {f.name for f in dataclasses.fields(ACTConfig)}
-    for name, value in (model_overrides or {}).items():
-        (act_values if name in act_fields else policy_values)[name] = value
+    act_values = {k: v for k, v in (model_overrides or {}).items() if k in act_fields}
+    policy_values = {k: v for k, v in (model_overrides or {}).items() if k not in act_fields}
+    act = dataclasses.replace(preset_model(preset, cameras), **act_values)
     training = {**_TRAINING[preset], **{k: v for k, v in overrides.items() if v is not None}}
-    model = PolicyConfig(
-        act=ACTConfig(**act_values), inference=InferenceConfig(bf16=training["bf16"]), **policy_values
-    )
+    model = PolicyConfig(act=act, inference=InferenceConfig(bf16=training["bf16"]), **policy_values)
     return TrainConfig(policy=policy, data=str(data), out=str(out), preset=preset, model=model, **training)
 
 

@@ -9,31 +9,24 @@ episodes.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import save_file
 from torch.utils.data import DataLoader, RandomSampler
 from tqdm import tqdm
 
 from aloha_gpa.data.dataset import GraspDataset, split_episodes
+from aloha_gpa.files import write_json
 from aloha_gpa.models.gpa import GraspPoseDetector, grasp_loss
-from aloha_gpa.training.checkpoint import CheckpointError, read_json, read_tensors, write_json
+from aloha_gpa.training.checkpoint import CheckpointError, read_json, read_tensors, write_tensors
 from aloha_gpa.training.config import GraspConfig
 from aloha_gpa.training.data import episode_files, recording_info
 
 DETECTOR_FILE = "model.safetensors"
 DETECTOR_CONFIG = "config.json"
-
-
-def _autocast(enabled: bool, device: torch.device) -> contextlib.AbstractContextManager:
-    if not enabled:
-        return contextlib.nullcontext()
-    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
 @torch.no_grad()
@@ -46,7 +39,7 @@ def evaluate_detector(
     totals: dict[str, float] = {}
     weights: dict[str, float] = {}
     for batch in DataLoader(dataset, batch_size=batch_size):
-        with _autocast(bf16, device):
+        with torch.autocast(device.type, torch.bfloat16, enabled=bf16):
             pose, logit = detector(batch["images"].to(device))
         valid = batch["valid"].to(device)
         _, values = grasp_loss(pose.float(), logit.float(), batch["pose"].to(device), valid)
@@ -87,7 +80,7 @@ def pretrain_grasp(
     progress = tqdm(total=config.steps, desc="pretrain grasp", unit="step", disable=not show_progress)
     detector.train()
     for step, batch in enumerate(DataLoader(train_set, batch_size=config.batch_size, sampler=sampler), 1):
-        with _autocast(config.bf16, device):
+        with torch.autocast(device.type, torch.bfloat16, enabled=config.bf16):
             pose, logit = detector(batch["images"].to(device))
         loss, values = grasp_loss(
             pose.float(), logit.float(), batch["pose"].to(device), batch["valid"].to(device)
@@ -101,9 +94,7 @@ def pretrain_grasp(
             lines.append(json.dumps({"step": step, **values}))
     progress.close()
     validation = evaluate_detector(detector, val_set, batch_size=config.batch_size, bf16=config.bf16)
-    temporary = out / f".{DETECTOR_FILE}.tmp"
-    save_file({k: v.detach().cpu().contiguous() for k, v in detector.state_dict().items()}, temporary)
-    os.replace(temporary, out / DETECTOR_FILE)
+    write_tensors(out / DETECTOR_FILE, detector.state_dict())
     (out / "metrics.jsonl").write_text("".join(line + "\n" for line in lines))
     meta = {
         "grasp": config.to_dict(),

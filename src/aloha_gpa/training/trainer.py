@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from aloha_gpa.data.dataset import DemoDataset, split_episodes
 from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.files import write_json
 from aloha_gpa.models import Policy, build_policy
 from aloha_gpa.training.checkpoint import (
     CheckpointError,
@@ -36,7 +37,6 @@ from aloha_gpa.training.checkpoint import (
     read_json,
     read_tensors,
     save_checkpoint,
-    write_json,
 )
 from aloha_gpa.training.config import TrainConfig
 from aloha_gpa.training.data import StepBatchSampler, episode_files, recording_info
@@ -222,10 +222,9 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
         step, best_val = state.step, state.best_val_loss
     if step >= config.steps:
         raise ValueError(f"steps: the run is already at step {step}; pass a larger --steps to continue")
-    if env.world_size > 1:
-        torch.manual_seed(config.seed + 1000 * env.rank + step)  # each rank its own dropout noise
     model: nn.Module = policy
     if env.world_size > 1:
+        torch.manual_seed(config.seed + 1000 * env.rank + step)  # each rank its own dropout noise
         model = DistributedDataParallel(
             policy, device_ids=[env.device.index] if env.device.type == "cuda" else None
         )
