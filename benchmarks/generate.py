@@ -15,14 +15,14 @@ import tempfile
 import time
 
 from aloha_gpa.data.generate import GenerateConfig, generate
+from aloha_gpa.envs import EnvConfig, RenderConfig
 from common import RESULTS_DIR, machine, write_result
 
 
 def measure(episodes: int, workers: int, fast: bool) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        config = GenerateConfig(
-            task="transfer_cube", out=out, episodes=episodes, workers=workers, fast_render=fast
-        )
+        env = EnvConfig("transfer_cube", render=RenderConfig.fast() if fast else RenderConfig())
+        config = GenerateConfig(env=env, out=out, episodes=episodes, workers=workers)
         start = time.perf_counter()
         manifest = generate(config, show_progress=False)
         seconds = time.perf_counter() - start

@@ -10,7 +10,7 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
 
 Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``.
 
-    python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--cameras 1 4]
+    python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--n-cameras 1 4]
         [--tokens 300 600 1200 2400]
 """
 
@@ -20,10 +20,10 @@ import argparse
 
 import torch
 
-from aloha_gpa.fps import Latency, fps_rows, matmul_peak, time_calls
+from aloha_gpa.evaluation.speed import Latency, fps_rows, matmul_peak, time_calls
 from aloha_gpa.models import POLICY_NAMES
-from aloha_gpa.models.act import TransformerEncoder
 from aloha_gpa.models.ram import RAMEncoder
+from aloha_gpa.models.transformer import TransformerEncoder
 from common import RESULTS_DIR, machine, write_result
 
 D_MODEL, LAYERS, HEADS, FFN, TOKENS_PER_VIEW = 512, 4, 8, 3200, 300
@@ -85,7 +85,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--cameras", type=int, nargs="+", default=[1, 4])
+    parser.add_argument("--n-cameras", type=int, nargs="+", default=[1, 4])
     parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -97,7 +97,9 @@ def main() -> None:
     )
     policy_rows = []
     for mixer, names in (("mamba", POLICY_NAMES), ("mamba2", ("ram", "gpa_ram"))):
-        rows = fps_rows(names, cameras=args.cameras, ram_mixer=mixer, iterations=args.iterations, show=False)
+        rows = fps_rows(
+            names, cameras=args.n_cameras, ram_mixer=mixer, iterations=args.iterations, show=False
+        )
         for row in rows:
             if mixer != "mamba":
                 row["policy"] = f"{row['policy']}[{mixer}]"

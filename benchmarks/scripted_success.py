@@ -13,9 +13,11 @@ import argparse
 import time
 
 from aloha_gpa import envs
-from aloha_gpa.constants import MAX_REWARD
 from aloha_gpa.data.generate import rollout_scripted
+from aloha_gpa.envs import EnvConfig
 from common import machine, write_result
+
+ALOHA = envs.SUITES["aloha"]
 
 
 def main() -> None:
@@ -23,23 +25,25 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50, help="seeds 0..N-1 per configuration")
     args = parser.parse_args()
     rows = []
-    for physics in envs.PROFILES:
-        for task in envs.ALL_TASKS:
-            for hz in (50, 100):
+    for physics in ALOHA.physics_profiles:
+        for task in ALOHA.tasks:
+            last_stage = ALOHA.max_stage(task)
+            for hz in ALOHA.control_rates:
                 start = time.perf_counter()
-                rollouts = [rollout_scripted(task, hz, seed, physics) for seed in range(args.episodes)]
+                env = EnvConfig(task, control_hz=hz, physics=physics)
+                rollouts = [rollout_scripted(env, seed) for seed in range(args.episodes)]
                 rows.append(
                     {
                         "physics": physics,
                         "task": task,
                         "control_hz": hz,
                         "episodes": args.episodes,
-                        "ee_success": sum(r.ee_max_reward == MAX_REWARD for r in rollouts),
+                        "ee_success": sum(r.ee_max_stage == last_stage for r in rollouts),
                         "replay_success": sum(r.success for r in rollouts),
                         "replay_strict_success": sum(r.strict_success for r in rollouts),
                         "replay_stage_counts": {
-                            f">={s}": sum(r.max_reward >= s for r in rollouts)
-                            for s in range(1, MAX_REWARD + 1)
+                            f">={s}": sum(r.max_stage >= s for r in rollouts)
+                            for s in range(1, last_stage + 1)
                         },
                         "failed_seeds": [r.seed for r in rollouts if not r.success],
                         "seconds": time.perf_counter() - start,

@@ -22,11 +22,11 @@ from pathlib import Path
 import torch
 
 from aloha_gpa.cli import main as cli
+from aloha_gpa.data import read_recording
 from aloha_gpa.evaluation import EvalConfig, evaluate
 from aloha_gpa.files import write_json
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.training import load_policy
-from aloha_gpa.training.data import recording_info
 from aloha_gpa.training.plots import plot_loss_curves, read_metrics
 from common import RESULTS_DIR, machine, write_result
 
@@ -79,7 +79,7 @@ def evaluation(run: Path, args: argparse.Namespace) -> tuple[dict, float]:
             print(f"{run.name}: evaluation of step {args.steps} found in {saved}, reused")
             return previous["summary"], previous["minutes"]
     policy, info = load_policy(run / "checkpoints" / "last")
-    config = EvalConfig.from_training_info(info, episodes=args.episodes, envs=args.envs, seed=EVAL_SEED)
+    config = EvalConfig.from_training_info(info, episodes=args.episodes, num_envs=args.envs, seed=EVAL_SEED)
     started = time.perf_counter()
     with torch.inference_mode():
         result = evaluate(policy, config)
@@ -101,7 +101,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--envs", type=int, default=1)
     args = parser.parse_args()
-    data = recording_info(args.data)
+    recording = read_recording(args.data)
+    env = recording.env
     grasp = args.runs / "grasp"
     rows = []
     for name in args.policies:
@@ -120,7 +121,7 @@ def main() -> None:
             }
         )
     stage_names = list(rows[0]["summary"]["stages"])
-    print(f"\n{data['task']} {data['control_hz']} Hz, {data['episodes']} demos, preset {args.preset}, "
+    print(f"\n{env.task} {env.control_hz} Hz, {recording.episodes} demos, preset {args.preset}, "
           f"{args.steps} steps, {args.episodes} eval episodes (seeds 1000..)")  # fmt: skip
     header = f"{'policy':<8} {'train min':>9} {'best val':>8} " + " ".join(f"{s:>14}" for s in stage_names)
     print(header + f" {'strict':>14}")
@@ -135,11 +136,17 @@ def main() -> None:
             + " ".join(f"{c:>14}" for c in cells)
             + f" {strict['successes']:>3}/{args.episodes} {strict['rate']:>6.0%}"
         )
-    name = f"train_compare_{data['task']}_{data['control_hz']}hz"
+    name = f"train_compare_{env.task}_{env.control_hz}hz"
     curves = {row["policy"]: args.runs / row["policy"] / "metrics.jsonl" for row in rows}
     plot = plot_loss_curves(curves, RESULTS_DIR / f"{name}.png")
     info = machine()
-    payload = {"machine": info, "data": data, "preset": args.preset, "steps": args.steps, "rows": rows}
+    payload = {
+        "machine": info,
+        "recording": recording.to_dict(),
+        "preset": args.preset,
+        "steps": args.steps,
+        "rows": rows,
+    }
     print(f"machine: {info['cpu']}, {info['cores']} cores; wrote {write_result(name, payload)} and {plot}")
 
 

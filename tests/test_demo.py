@@ -5,6 +5,7 @@ import json
 import pytest
 
 from aloha_gpa import demo
+from aloha_gpa.data import schema
 
 
 @pytest.mark.slow
@@ -15,6 +16,8 @@ def test_demo_runs_the_whole_loop(tmp_path, capsys):
     for policy in ("act", "gpa_ram"):
         info = json.loads((tmp_path / "eval" / policy / "eval_info.json").read_text())
         assert len(info["episodes"]) == 1
+        assert info["config"]["env"]["task"] == "transfer_cube"  # EvalConfig.to_dict nests the EnvConfig
         assert (tmp_path / "runs" / policy / "checkpoints" / "last" / "model.safetensors").is_file()
     assert (tmp_path / "gpa_ram_rollouts.rrd").stat().st_size > 0
-    assert len(list((tmp_path / "transfer_cube_50hz").glob("episode_*.hdf5"))) == 3
+    recorded = sorted(p.name for p in (tmp_path / "transfer_cube_50hz").glob(schema.EPISODE_GLOB))
+    assert recorded == sorted(schema.episode_filename(i) for i in range(3))

@@ -10,8 +10,8 @@ from PIL import Image
 from rerun.chunk import RrdReader
 
 from aloha_gpa import cli
-from aloha_gpa.constants import JOINT_NAMES
-from aloha_gpa.data import Episode, EpisodeInfo, write_episode
+from aloha_gpa.data import Episode, EpisodeInfo, schema, write_episode
+from aloha_gpa.envs.aloha.constants import JOINT_NAMES
 from aloha_gpa.viz import RolloutLogger, log_episode, save_episode_recording
 
 CAMERAS = ("top", "left_wrist")
@@ -34,7 +34,7 @@ def tiny_episode(length: int = 6) -> Episode:
             initial_env_state=np.zeros(14),
             success=True,
             strict_success=False,
-            max_reward=4,
+            max_stage=4,
         ),
     )
 
@@ -172,18 +172,20 @@ def test_log_episode(tmp_path):
 
 
 def test_view_save(tmp_path, capsys):
-    episode_path = write_episode(tmp_path / "episode_003.hdf5", tiny_episode())
+    episode_path = write_episode(tmp_path / schema.episode_filename(3), tiny_episode())
+    assert episode_path.name == "episode_3.hdf5"  # ACT's file names
     out = tmp_path / "episode.rrd"
     assert cli.main(["view", str(episode_path), "--save", str(out)]) == 0
     assert capsys.readouterr().out.strip() == f"wrote {out}"
     data = read_recording(out)
-    assert len(data["/episode_003/cameras/left_wrist"]["step"]) == 6
+    assert len(data["/episode_3/cameras/left_wrist"]["step"]) == 6
+    assert data["/episode_3/info"]["max_stage"] == [[4]]  # the file's max_stage survives the round trip
     assert save_episode_recording(episode_path, tmp_path / "again.rrd").exists()
 
 
 @pytest.mark.parametrize("make", ["missing", "not hdf5"])
 def test_view_bad_input(tmp_path, capsys, make):
-    path = tmp_path / "episode_000.hdf5"
+    path = tmp_path / schema.episode_filename(0)
     if make == "not hdf5":
         path.write_text("not an episode")
     assert cli.main(["view", str(path), "--save", str(tmp_path / "out.rrd")]) == 1

@@ -22,9 +22,11 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from aloha_gpa import batch as keys
 from aloha_gpa import envs
 from aloha_gpa.cli import main as cli
-from aloha_gpa.envs.motion import MocapDriver
+from aloha_gpa.data import schema
+from aloha_gpa.envs.aloha.motion import MocapDriver
 
 PICKS = {  # task -> ({arm: env_state slice of the object it picks}, pick depth below its centre)
     "transfer_cube": ({"right": slice(0, 3)}, -0.015),
@@ -38,7 +40,7 @@ def pick_and_lift(task: str, seed: int) -> tuple[int, np.ndarray]:
     observation = env.reset().observation
     driver = MocapDriver(env, observation)
     arms, depth = PICKS[task]
-    targets = {arm: observation["env_state"][where] for arm, where in arms.items()}
+    targets = {arm: observation[keys.ENV_STATE][where] for arm, where in arms.items()}
     driver.grasp(targets, depth)
     driver.lift(targets)
     image = env.task.camera_rig(env.physics).render(env.physics.data.ptr)["top"]
@@ -48,7 +50,7 @@ def pick_and_lift(task: str, seed: int) -> tuple[int, np.ndarray]:
 def joint_steps_per_second(task: str, steps: int = 30) -> float:
     """Steps/s of the joint env rendering the top camera at 480x640."""
     env = envs.load(task, seed=0)
-    action = env.reset().observation["qpos"]
+    action = env.reset().observation[keys.QPOS]
     start = time.perf_counter()
     for _ in range(steps):
         env.step(action)
@@ -116,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  training runs           {runs}/{{act,gpa_ram}} (checkpoints/, metrics.jsonl, loss_curve.png)")
     print(f"  evaluations             {evals}/{{act,gpa_ram}}/eval_info.json")
     print(f"  rerun recording         {recording} (open with: rerun {recording})")
-    print(f"  a demo in the viewer:   aloha-gpa view {data}/episode_000.hdf5")
+    print(f"  a demo in the viewer:   aloha-gpa view {data / schema.episode_filename(0)}")
 
 
 if __name__ == "__main__":

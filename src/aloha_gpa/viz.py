@@ -5,7 +5,7 @@ Each episode lives under its own entity prefix ``{name}/`` on two timelines, ``t
 
 - ``{name}/cameras/{camera}``: the camera images (JPEG unless ``jpeg_quality=None``);
 - ``{name}/qpos/{joint}``, ``{name}/action/{joint}``: one scalar series per joint of
-  :data:`~aloha_gpa.constants.JOINT_NAMES`;
+  :data:`~aloha_gpa.envs.aloha.constants.JOINT_NAMES`;
 - ``{name}/reward/stage``, ``{name}/reward/success``: the reward stage and success (0 or 1);
 - ``{name}/chunk``: the predicted action chunk as one labelled 2D line strip per joint, x the
   seconds ahead of the step, y the predicted value (rerun's 2D views draw y downwards);
@@ -22,8 +22,8 @@ from types import TracebackType
 import numpy as np
 import rerun as rr
 
-from aloha_gpa.constants import JOINT_NAMES, MAX_REWARD
 from aloha_gpa.data.episode import Episode, read_episode
+from aloha_gpa.envs.aloha.constants import JOINT_NAMES, MAX_STAGE
 
 ACT_CONTROL_HZ = 50
 """Control rate of files written by ACT's recorder, which carry no metadata."""
@@ -145,7 +145,7 @@ def log_episode(episode: Episode, logger: RolloutLogger, name: str) -> None:
     """Log a recorded demonstration on the rollout layout (no chunk); the stage is the file's reward."""
     info = episode.info
     stage = np.zeros(len(episode), np.int64) if episode.reward is None else episode.reward.astype(np.int64)
-    reached = np.maximum.accumulate(stage)  # success: stage MAX_REWARD reached at any step so far
+    reached = np.maximum.accumulate(stage)  # success: stage MAX_STAGE reached at any step so far
     logger.begin_episode(
         name,
         task=info.task if info else "unknown (ACT file)",
@@ -159,15 +159,13 @@ def log_episode(episode: Episode, logger: RolloutLogger, name: str) -> None:
             qpos=episode.qpos[step],
             action=episode.action[step],
             stage=int(stage[step]),
-            success=bool(reached[step] >= MAX_REWARD),
+            success=bool(reached[step] >= MAX_STAGE),
         )
     if info is not None:
-        logger.end_episode(
-            success=info.success, strict_success=info.strict_success, max_stage=info.max_reward
-        )
+        logger.end_episode(success=info.success, strict_success=info.strict_success, max_stage=info.max_stage)
     else:
         max_stage = int(stage.max(initial=0))
-        logger.end_episode(success=max_stage >= MAX_REWARD, strict_success=False, max_stage=max_stage)
+        logger.end_episode(success=max_stage >= MAX_STAGE, strict_success=False, max_stage=max_stage)
 
 
 def save_episode_recording(episode_path: str | os.PathLike, out_path: str | os.PathLike) -> Path:

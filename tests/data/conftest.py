@@ -1,10 +1,13 @@
 """Episodes for the data tests: tiny synthetic ones, and a few small real recordings."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from aloha_gpa.data import Episode, EpisodeInfo, write_episode
+from aloha_gpa.data import Episode, EpisodeInfo, schema, write_episode
 from aloha_gpa.data.generate import GenerateConfig, generate
+from aloha_gpa.envs import EnvConfig, RenderConfig
 
 SMALL = (24, 32)
 
@@ -28,7 +31,7 @@ def synthetic_episode(length: int = 12, cameras=("top", "angle"), size=SMALL, se
             initial_env_state=rng.normal(size=7),
             success=True,
             strict_success=False,
-            max_reward=4,
+            max_stage=4,
             grasp_steps={"left": np.array([3, 9]), "right": np.array([], dtype=np.int64)},
         ),
     )
@@ -36,22 +39,28 @@ def synthetic_episode(length: int = 12, cameras=("top", "angle"), size=SMALL, se
 
 @pytest.fixture
 def episode_file(tmp_path):
-    path = tmp_path / "episode_000.hdf5"
+    path = tmp_path / schema.episode_filename(0)
     write_episode(path, synthetic_episode())
     return path
 
 
 def small_config(out, **overrides) -> GenerateConfig:
-    """A quick recording: small fast-rendered frames of two cameras."""
-    settings = {
+    """A quick recording: small fast-rendered frames of two cameras.
+
+    ``overrides`` may name fields of the ``EnvConfig`` (``physics``, ``cameras``, ...) as well as
+    of the ``GenerateConfig`` (``episodes``, ``workers``, ...).
+    """
+    env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    env_settings = {
         "task": "transfer_cube",
-        "out": out,
-        "episodes": 2,
         "cameras": ("top", "left_wrist"),
         "image_size": SMALL,
-        "fast_render": True,
+        "render": RenderConfig.fast(),
     }
-    return GenerateConfig(**{**settings, **overrides})
+    env_settings.update({k: v for k, v in overrides.items() if k in env_fields})
+    settings = {"out": out, "episodes": 2}
+    settings.update({k: v for k, v in overrides.items() if k not in env_fields})
+    return GenerateConfig(env=EnvConfig(**env_settings), **settings)
 
 
 @pytest.fixture(scope="session")

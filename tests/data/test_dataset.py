@@ -1,4 +1,6 @@
-"""Datasets: chunks and padding, memory strategies, splits, grasp labels, the Normalizer."""
+"""Datasets: chunks and padding, memory strategies, splits, grasp labels, normalisation stats."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,18 +11,22 @@ from aloha_gpa.data import (
     DemoDataset,
     GraspDataset,
     GripperKinematics,
-    Normalizer,
+    episode_files,
+    normalization_stats,
     read_episode,
+    schema,
     split_episodes,
+    write_episode,
 )
 from aloha_gpa.data.stats import MIN_STD
+from aloha_gpa.models import Normalizer
 
 from .conftest import synthetic_episode
 
 
 def episode_paths(recorded):
     out, _ = recorded
-    return sorted(out.glob("episode_*.hdf5"))
+    return episode_files(out)
 
 
 def test_chunks_and_padding_at_episode_end(recorded):
@@ -71,7 +77,7 @@ def test_missing_camera_is_reported(recorded):
 
 
 def test_split_is_seeded_disjoint_and_complete(tmp_path):
-    paths = [tmp_path / f"episode_{i:03d}.hdf5" for i in range(10)]
+    paths = [tmp_path / schema.episode_filename(i) for i in range(10)]
     train, val = split_episodes(paths, val_fraction=0.2, seed=3)
     assert (train, val) == split_episodes(list(reversed(paths)), val_fraction=0.2, seed=3)
     assert len(val) == 2 and not set(train) & set(val) and sorted(train + val) == sorted(paths)
@@ -80,18 +86,16 @@ def test_split_is_seeded_disjoint_and_complete(tmp_path):
 
 
 def test_normalizer_statistics_and_round_trip(tmp_path):
-    from aloha_gpa.data import write_episode
-
     paths = []
     for seed in range(3):
         episode = synthetic_episode(seed=seed)
         episode.qpos[:, 3] = 0.25  # a constant joint: its std is clipped, not zero
-        paths.append(write_episode(tmp_path / f"episode_{seed:03d}.hdf5", episode))
-    normalizer = Normalizer.from_episodes(paths)
+        paths.append(write_episode(tmp_path / schema.episode_filename(seed), episode))
+    normalizer = Normalizer.from_stats(normalization_stats(paths))
     qpos = np.concatenate([read_episode(p, cameras=()).qpos for p in paths])
     np.testing.assert_allclose(normalizer.qpos_mean.numpy(), qpos.mean(0), rtol=1e-5, atol=1e-6)
     assert normalizer.qpos_std[3] == pytest.approx(MIN_STD)
-    restored = Normalizer()
+    restored = Normalizer.identity(14, 14)
     restored.load_state_dict(normalizer.state_dict())
     action = torch.randn(4, 14)
     torch.testing.assert_close(restored.unnormalize_action(restored.normalize_action(action)), action)
@@ -115,3 +119,17 @@ def test_grasp_labels(recorded):
     torch.testing.assert_close(middle["pose"][0], torch.tensor(expected_left, dtype=torch.float32))
     assert torch.all(middle["pose"][1] == 0)
     assert early["images"].shape == (1, 3, 24, 32)
+
+
+def test_split_keeps_index_order_with_acts_names():
+    """ACT's unpadded names (episode_10 sorts before episode_3 as text) split like padded ones."""
+    new = [Path("/d") / schema.episode_filename(i) for i in range(12)]
+    old = [Path("/d") / f"episode_{i:03d}.hdf5" for i in range(12)]
+    for split_new, split_old in zip(
+        split_episodes(new, val_fraction=0.2, seed=0),
+        split_episodes(old, val_fraction=0.2, seed=0),
+        strict=True,
+    ):
+        indices = [schema.episode_index(p) for p in split_new]
+        assert indices == [schema.episode_index(p) for p in split_old]
+        assert indices == sorted(indices)

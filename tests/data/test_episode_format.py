@@ -27,7 +27,7 @@ def test_round_trip_is_bit_exact(tmp_path, compression):
     np.testing.assert_array_equal(info.initial_env_state, original.initial_env_state)
     for arm in ("left", "right"):
         np.testing.assert_array_equal(info.grasp_steps[arm], original.grasp_steps[arm])
-    fields = ("task", "control_hz", "seed", "physics", "success", "strict_success", "max_reward")
+    fields = ("task", "control_hz", "seed", "physics", "success", "strict_success", "max_stage")
     assert [getattr(info, f) for f in fields] == [getattr(original, f) for f in fields]
     assert info.schema_version == schema.SCHEMA_VERSION and back.sim is True
 
@@ -38,10 +38,17 @@ def test_images_are_chunked_one_frame_per_chunk(episode_file):
         assert file["/observations/qpos"].dtype == np.float32
 
 
+def test_max_stage_is_stored_under_the_historical_max_reward_attribute(episode_file):
+    assert schema.ATTR_MAX_STAGE == "max_reward"
+    with h5py.File(episode_file) as file:
+        assert int(file.attrs["max_reward"]) == 4 and "max_stage" not in file.attrs
+    assert read_episode(episode_file).info.max_stage == 4
+
+
 def test_write_is_atomic_and_leaves_nothing_on_failure(tmp_path):
     episode = synthetic_episode()
     episode.images["top"] = np.zeros((12, 24, 32, 4), np.uint8)  # accepted by h5py ...
-    path = tmp_path / "episode_000.hdf5"
+    path = tmp_path / schema.episode_filename(0)
     episode.qvel = object()  # ... but this is not an array: writing fails midway
     with pytest.raises(TypeError):
         write_episode(path, episode)

@@ -9,8 +9,10 @@ import pytest
 from aloha_gpa import envs
 from aloha_gpa.data import GripperKinematics, grasp_events
 from aloha_gpa.data.generate import rollout_scripted
-from aloha_gpa.data.grasps import CLOSE_THRESHOLD, rotation_6d
+from aloha_gpa.data.grasps import CLOSE_THRESHOLD
 from aloha_gpa.data.scripted import POLICIES
+from aloha_gpa.envs import EnvConfig
+from aloha_gpa.geometry import rotation_6d
 
 
 def test_events_are_open_to_closed_transitions_only():
@@ -28,7 +30,7 @@ def test_scripted_events_land_at_the_scripted_close(task, hz):
     """Recorded gripper actions lag the script by one step (ACT's layout: action t is the ee
     rollout's state at t), so the event is one step after the script's command crosses 0.5 --
     or two when the script lands exactly on 0.5 and round-off decides the side."""
-    rollout = rollout_scripted(task, hz, 0, "act2023")
+    rollout = rollout_scripted(EnvConfig(task, control_hz=hz, physics="act2023"), 0)
     events = grasp_events(rollout.actions)
     observation = envs.load(task, mode="ee", control_hz=hz, cameras=(), seed=0).reset().observation
     policy = POLICIES[task](hz)
@@ -47,7 +49,7 @@ def test_scripted_events_land_at_the_scripted_close(task, hz):
 
 
 def test_fk_pose_matches_the_simulator():
-    rollout = rollout_scripted("insertion", 50, 3, "act2023")
+    rollout = rollout_scripted(EnvConfig("insertion", control_hz=50, physics="act2023"), 3)
     events = grasp_events(rollout.actions)
     env = envs.load("insertion", cameras=(), seed=3)
     time_step = env.reset()

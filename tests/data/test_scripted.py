@@ -6,6 +6,7 @@ import pytest
 from aloha_gpa import envs
 from aloha_gpa.data.generate import rollout_scripted
 from aloha_gpa.data.scripted import POLICIES
+from aloha_gpa.envs import EnvConfig
 
 
 def first_observation(task, hz=50, seed=0):
@@ -72,6 +73,6 @@ def test_scripted_motion_stays_under_the_ee_speed_limits(task):
 @pytest.mark.parametrize("hz", [50, 100])
 def test_scripts_succeed_in_act2023(task, hz):
     for seed in (0, 1):
-        rollout = rollout_scripted(task, hz, seed, "act2023")
-        assert rollout.ee_max_reward == 4 and rollout.success and rollout.strict_success, seed
+        rollout = rollout_scripted(EnvConfig(task, control_hz=hz, physics="act2023"), seed)
+        assert rollout.ee_max_stage == 4 and rollout.success and rollout.strict_success, seed
         assert rollout.actions.shape == (8 * hz, 14)

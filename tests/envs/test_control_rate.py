@@ -6,7 +6,7 @@ import pytest
 from aloha_gpa import envs
 
 
-@pytest.mark.parametrize("mode", envs.MODES)
+@pytest.mark.parametrize("mode", envs.SUITES["aloha"].modes)
 def test_100hz_has_twice_the_steps_for_the_same_duration(mode):
     counts = {}
     for hz in (50, 100):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from aloha_gpa import envs
-from aloha_gpa.constants import INSERTION_RANGES, TRANSFER_CUBE_RANGES
+from aloha_gpa.envs.aloha.constants import INSERTION_RANGES, TRANSFER_CUBE_RANGES
 
-VARIANTS = list(itertools.product(envs.ALL_TASKS, envs.MODES, (50, 100)))
+VARIANTS = list(itertools.product(envs.ALL_TASKS, envs.SUITES["aloha"].modes, (50, 100)))
 SMALL = (48, 64)
 EE_KEYS = ("mocap_pose_left", "mocap_pose_right", "gripper_ctrl")
 

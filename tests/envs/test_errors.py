@@ -25,7 +25,8 @@ from aloha_gpa import envs
         ({"image_size": (0, 64)}, r"image_size: expected two positive integers"),
         ({"image_size": 64}, r"image_size: expected \(height, width\)"),
         ({"physics": "mujoco2"}, r"physics: unknown profile 'mujoco2'; allowed: \['act2023', 'current'\]"),
-        ({"render": {"shadows": False}}, r"render: expected a RenderConfig or None, got dict"),
+        ({"render": {"shadows": False}}, r"render: expected a RenderConfig, got dict"),
+        ({"seed": -1}, r"seed: expected None or an integer >= 0, got -1"),
     ],
 )
 def test_bad_load_arguments(kwargs, message):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from aloha_gpa import envs
-from aloha_gpa.constants import CAMERAS
+from aloha_gpa.envs.aloha.constants import CAMERAS
 
 
 @pytest.mark.slow

@@ -14,7 +14,8 @@ SMALL = (48, 64)
 
 
 @pytest.mark.parametrize(
-    ("env_id", "mode", "hz"), list(itertools.product(envs.GYM_IDS.values(), envs.MODES, (50, 100)))
+    ("env_id", "mode", "hz"),
+    list(itertools.product(envs.GYM_IDS.values(), envs.SUITES["aloha"].modes, (50, 100))),
 )
 def test_check_env_passes_for_every_variant(env_id, mode, hz):
     env = gymnasium.make(env_id, mode=mode, control_hz=hz, image_size=SMALL, render_mode="rgb_array")
@@ -71,7 +72,7 @@ def test_truncated_at_time_limit_and_info():
 
 @pytest.mark.parametrize("terminate", [True, False])
 def test_terminated_at_success_unless_turned_off(terminate):
-    from aloha_gpa.envs.motion import MocapDriver
+    from aloha_gpa.envs.aloha.motion import MocapDriver
 
     env = gymnasium.make("aloha_gpa/TransferCube-v0", mode="ee", cameras=(), terminate_on_success=terminate)
     observation, _ = env.reset(seed=1)

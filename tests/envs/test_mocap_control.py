@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from aloha_gpa import envs
-from aloha_gpa.constants import EE_MAX_ANGULAR_SPEED, EE_MAX_SPEED
+from aloha_gpa.envs.aloha.constants import EE_MAX_ANGULAR_SPEED, EE_MAX_SPEED
 
 
 @pytest.mark.parametrize("hz", [50, 100])
@@ -34,7 +34,7 @@ def test_turn_rate_is_bounded():
     assert angle == pytest.approx(EE_MAX_ANGULAR_SPEED / 50, rel=1e-9)
 
 
-@pytest.mark.parametrize("physics", list(envs.PROFILES))
+@pytest.mark.parametrize("physics", list(envs.SUITES["aloha"].physics_profiles))
 def test_random_actions_keep_the_physics_valid(physics):
     env = envs.load("transfer_cube", mode="ee", cameras=(), physics=physics, seed=0)
     spec = env.action_spec()

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from aloha_gpa import envs
-from aloha_gpa.constants import gripper_body
-from aloha_gpa.envs.motion import MocapDriver
+from aloha_gpa.envs.aloha.constants import gripper_body
+from aloha_gpa.envs.aloha.motion import MocapDriver
 
 
-@pytest.mark.parametrize("name", list(envs.PROFILES))
-@pytest.mark.parametrize("mode", envs.MODES)
+@pytest.mark.parametrize("name", list(envs.SUITES["aloha"].physics_profiles))
+@pytest.mark.parametrize("mode", envs.SUITES["aloha"].modes)
 def test_profile_is_exposed_and_applied(name, mode):
     env = envs.load("insertion", mode=mode, cameras=(), physics=name)
     model = env.physics.model
@@ -50,7 +50,7 @@ def test_ee_tracking_error_at_grasp_waypoints_per_profile():
 def test_profile_changes_grasp_outcome():
     """ACT's cube pick grasps in act2023 and misses in current MuJoCo (the version trap)."""
     outcomes = {}
-    for profile in envs.PROFILES:
+    for profile in envs.SUITES["aloha"].physics_profiles:
         env = envs.load("transfer_cube", mode="ee", cameras=(), physics=profile, seed=0)
         observation = env.reset().observation
         MocapDriver(env, observation).grasp({"right": observation["env_state"][:3]}, -0.015)

@@ -11,8 +11,8 @@ import pytest
 from aloha_gpa import envs
 from aloha_gpa.envs.aloha.base import pair
 from aloha_gpa.envs.aloha.insertion import PEG_GEOM, SOCKET_GEOMS
+from aloha_gpa.envs.aloha.motion import MocapDriver
 from aloha_gpa.envs.aloha.transfer_cube import CUBE_GEOM, LEFT_FINGER, RIGHT_FINGER, TransferCubeTask
-from aloha_gpa.envs.motion import MocapDriver
 
 PICK_DEPTH = {"transfer_cube": -0.015, "insertion": -0.03}
 

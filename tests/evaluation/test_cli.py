@@ -15,7 +15,7 @@ def test_eval_oracle_writes_eval_info(tmp_path, capsys):
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     info = json.loads((out / "eval_info.json").read_text())
-    assert info["config"]["cameras"] == [] and info["config"]["seed"] == 3
+    assert info["config"]["env"]["cameras"] == [] and info["config"]["seed"] == 3
     assert info["summary"]["episodes"] == 1 and info["summary"]["success"]["successes"] == 1
     assert "4 transfer" in captured.out and f"eval_info.json: {out / 'eval_info.json'}" in captured.out
 

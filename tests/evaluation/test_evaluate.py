@@ -9,18 +9,22 @@ import pytest
 import torch
 
 from aloha_gpa.data.generate import rollout_scripted
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.evaluation import EvalConfig, ScriptedOracle, evaluate
-from aloha_gpa.models.act import ACTConfig
-from aloha_gpa.models.factory import PolicyConfig, build_policy
+from aloha_gpa.models import ACTConfig, Normalizer, PolicyConfig, build_policy
 
 TINY = (60, 80)
 SEEDS = [1000, 1001, 1002]
 
 
-def config(**overrides):
-    settings = {"task": "transfer_cube", "episodes": 3, "cameras": (), "show_progress": False}
-    return EvalConfig(**{**settings, **overrides})
+def env(**overrides):
+    """transfer_cube without cameras, unless overridden."""
+    return EnvConfig("transfer_cube", **{"cameras": (), **overrides})
+
+
+def config(env_config=None, **overrides):
+    settings = {"episodes": 3, "show_progress": False}
+    return EvalConfig(env_config or env(), **{**settings, **overrides})
 
 
 def comparable(record):
@@ -31,12 +35,12 @@ def comparable(record):
 @pytest.fixture(scope="module")
 def current_oracle():
     """Under the "current" profile seeds 1000..1002 end at stages 0, 1 and 4: varied outcomes."""
-    return ScriptedOracle("transfer_cube", 50, "current", SEEDS)
+    return ScriptedOracle(env(physics="current"), SEEDS)
 
 
 @pytest.fixture(scope="module")
 def sequential(current_oracle):
-    return evaluate(current_oracle, config(physics="current"))
+    return evaluate(current_oracle, config(env(physics="current")))
 
 
 class HoldPolicy:
@@ -70,24 +74,25 @@ class FakeLogger:
 
 
 def test_oracle_reaches_exactly_the_scripted_success():
-    rollouts = [rollout_scripted("transfer_cube", 50, seed, "act2023") for seed in SEEDS[:2]]
-    result = evaluate(ScriptedOracle("transfer_cube", 50, "act2023", SEEDS[:2]), config(episodes=2))
+    recorded = env(control_hz=50, physics="act2023")
+    rollouts = [rollout_scripted(recorded, seed) for seed in SEEDS[:2]]
+    result = evaluate(ScriptedOracle(recorded, SEEDS[:2]), config(episodes=2))
     assert [r.seed for r in result.episodes] == SEEDS[:2]
     assert [(r.max_stage, r.success, r.strict_success) for r in result.episodes] == [
-        (r.max_reward, r.success, r.strict_success) for r in rollouts
+        (r.max_stage, r.success, r.strict_success) for r in rollouts
     ]
     assert all(r.steps == 400 for r in result.episodes)  # no early stop at success
     assert result.summary()["success"]["successes"] == sum(r.success for r in rollouts)
 
 
 def test_oracle_reproduces_failures_too(current_oracle, sequential):
-    expected = [(r.max_reward, r.success, r.strict_success) for r in current_oracle.rollouts]
+    expected = [(r.max_stage, r.success, r.strict_success) for r in current_oracle.rollouts]
     assert [(r.max_stage, r.success, r.strict_success) for r in sequential.episodes] == expected
     assert [r.max_stage for r in sequential.episodes] == [0, 1, 4]
 
 
 def test_vector_envs_give_the_sequential_records(current_oracle, sequential):
-    vectorized = evaluate(current_oracle, config(physics="current", envs=2))  # batches of 2, then 1
+    vectorized = evaluate(current_oracle, config(env(physics="current"), num_envs=2))  # 2, then 1
     assert [comparable(r) for r in vectorized.episodes] == [comparable(r) for r in sequential.episodes]
     first, second, third = vectorized.episodes
     assert first.seconds == second.seconds != third.seconds  # one shared batch, then the remainder
@@ -103,8 +108,9 @@ def test_oracle_rejects_an_unknown_start_state(current_oracle):
 
 def test_policy_gets_stacked_tensors_and_video_and_steps_are_written(tmp_path):
     policy, logger = HoldPolicy(), FakeLogger()
-    settings = {"episodes": 1, "seed": 5, "cameras": ("top", "left_wrist"), "image_size": TINY}
-    result = evaluate(policy, config(**settings, fast_render=True), logger=logger, video_dir=tmp_path)
+    rendered = env(cameras=("top", "left_wrist"), image_size=TINY, render=RenderConfig.fast())
+    settings = {"episodes": 1, "seed": 5, "image_size": TINY}
+    result = evaluate(policy, config(rendered, **settings), logger=logger, video_dir=tmp_path)
     obs = policy.observations[0]
     assert obs["images"].shape == (1, 2, 3, *TINY) and obs["images"].dtype == torch.uint8
     assert obs["qpos"].shape == (1, 14) and obs["qpos"].dtype == torch.float32
@@ -135,7 +141,7 @@ def test_a_failed_episode_leaves_no_partial_video(tmp_path):
     with pytest.raises(RuntimeError, match="policy failed"):
         evaluate(
             HoldPolicy(fail_at=5),
-            config(episodes=1, image_size=TINY, fast_render=True, cameras=("top",)),
+            config(env(cameras=("top",), image_size=TINY, render=RenderConfig.fast()), episodes=1),
             video_dir=tmp_path,
         )
     assert list(tmp_path.iterdir()) == []
@@ -143,6 +149,8 @@ def test_a_failed_episode_leaves_no_partial_video(tmp_path):
 
 def test_a_torch_policy_runs_in_eval_mode():
     act = ACTConfig(
+        state_size=14,
+        action_size=14,
         d_model=32,
         n_heads=4,
         dim_feedforward=64,
@@ -151,8 +159,9 @@ def test_a_torch_policy_runs_in_eval_mode():
         n_vae_encoder_layers=2,
         latent_dim=8,
     )
-    policy = build_policy("act", PolicyConfig(act=act), Normalizer()).train()
-    result = evaluate(policy, config(episodes=1, cameras=("top",), image_size=(48, 64), fast_render=True))
+    policy = build_policy("act", PolicyConfig(act=act), Normalizer.identity(14, 14)).train()
+    rendered = env(cameras=("top",), image_size=(48, 64), render=RenderConfig.fast())
+    result = evaluate(policy, config(rendered, episodes=1))
     assert not policy.training and result.episodes[0].steps == 400
 
 
@@ -160,9 +169,9 @@ def test_a_torch_policy_runs_in_eval_mode():
     ("overrides", "kwargs", "message"),
     [
         (
-            {"envs": 2},
+            {"num_envs": 2},
             {"logger": FakeLogger()},
-            r"^logger: records one episode at a time; use envs=1, not 2$",
+            r"^logger: records one episode at a time; use num_envs=1, not 2$",
         ),
         ({}, {"video_dir": "videos"}, r"^video_dir: videos need a camera, but cameras is empty$"),
     ],

@@ -4,11 +4,14 @@ import json
 
 import pytest
 
-from aloha_gpa.evaluation import INFO_FILE, STAGES, EpisodeRecord, EvalConfig, EvalResult, wilson_interval
+from aloha_gpa.envs import SUITES, EnvConfig, Stage
+from aloha_gpa.evaluation import INFO_FILE, EpisodeRecord, EvalConfig, EvalResult, wilson_interval
+
+STAGES = SUITES["aloha"].stages
 
 
 def result(task, max_stages, strict):
-    config = EvalConfig(task, episodes=len(max_stages), seed=7, cameras=(), show_progress=False)
+    config = EvalConfig(EnvConfig(task, cameras=()), episodes=len(max_stages), seed=7, show_progress=False)
     records = [
         EpisodeRecord(
             index=i,
@@ -29,6 +32,8 @@ def test_stage_names_follow_the_task_definitions():
     assert [s.name for s in STAGES["transfer_cube"]] == ["touch", "lift", "left_touch", "transfer"]
     assert [s.name for s in STAGES["insertion"]] == ["grasp", "lift", "contact", "insert"]
     assert [s.number for stages in STAGES.values() for s in stages] == [1, 2, 3, 4] * 2
+    assert all(isinstance(s, Stage) for stages in STAGES.values() for s in stages)
+    assert {task: SUITES["aloha"].max_stage(task) for task in STAGES} == {"transfer_cube": 4, "insertion": 4}
 
 
 def test_summary_counts_every_stage_reached_with_wilson_intervals():
@@ -56,7 +61,8 @@ def test_write_puts_config_summary_and_episodes_in_eval_info_json(tmp_path):
     ]
     info = json.loads(path.read_text())
     assert info["summary"] == json.loads(json.dumps(evaluation.summary()))
-    assert info["config"]["task"] == "insertion" and info["config"]["cameras"] == []
+    assert info["config"]["env"]["task"] == "insertion" and info["config"]["env"]["cameras"] == []
+    assert info["config"] == evaluation.config.to_dict()
     assert [e["seed"] for e in info["episodes"]] == [7, 8]
     second = info["episodes"][1]
     assert second["max_stage"] == 3 and second["return"] == 300.0 and not second["success"]

@@ -1,9 +1,11 @@
 """The Wilson interval and EvalConfig's checks."""
 
+import dataclasses
 import math
 
 import pytest
 
+from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.evaluation import EvalConfig, wilson_interval
 
 
@@ -35,49 +37,59 @@ def test_wilson_interval_widens_with_z_and_rejects_bad_counts():
 
 
 def test_eval_config_defaults_and_seeds():
-    config = EvalConfig("insertion", cameras=["top", "angle"])
-    assert (config.control_hz, config.episodes, config.seed, config.envs) == (50, 50, 1000, 1)
-    assert config.cameras == ("top", "angle") and config.image_size == (480, 640)
-    assert config.steps == 400 and EvalConfig("insertion", control_hz=100).steps == 800
+    config = EvalConfig(EnvConfig("insertion", cameras=["top", "angle"]))
+    assert (config.env.control_hz, config.episodes, config.seed, config.num_envs) == (50, 50, 1000, 1)
+    assert config.env.cameras == ("top", "angle") and config.env.image_size == (480, 640)
+    assert config.image_size is None  # the policy sees the rendered size
+    assert config.steps == 400 and EvalConfig(EnvConfig("insertion", control_hz=100)).steps == 800
     assert config.seeds[:2] == [1000, 1001] and len(config.seeds) == 50
+    assert EvalConfig(EnvConfig("insertion", seed=3)).env.seed is None  # episodes have their own seeds
 
 
 def test_eval_config_from_training_info_takes_the_data_settings():
-    info = {
-        "task": "transfer_cube",
-        "control_hz": 100,
-        "cameras": ["top"],
-        "image_size": [240, 320],
-        "fast_render": True,
-        "physics": "current",
-        "policy": "act",
-    }
-    config = EvalConfig.from_training_info(info, control_hz=50, episodes=3)
-    assert (config.task, config.control_hz, config.episodes) == ("transfer_cube", 50, 3)
-    assert (config.cameras, config.image_size, config.fast_render, config.physics) == (
+    recorded = EnvConfig(
+        "transfer_cube",
+        control_hz=100,
+        cameras=("top", "angle"),
+        image_size=(480, 640),
+        render=RenderConfig.fast(),
+        physics="current",
+    )
+    info = {"env": recorded, "cameras": ("top",), "image_size": (240, 320), "policy": "act"}
+    config = EvalConfig.from_training_info(info, episodes=3)
+    assert (config.env.task, config.env.control_hz, config.episodes) == ("transfer_cube", 100, 3)
+    assert (config.env.cameras, config.image_size, config.env.render.is_fast, config.env.physics) == (
         ("top",),
         (240, 320),
         True,
         "current",
     )
+    assert config.env == recorded.replace(cameras=("top",))  # rendered at the recorded size
+    at_50 = EvalConfig.from_training_info(info, env=config.env.replace(control_hz=50), episodes=3)
+    assert at_50 == dataclasses.replace(config, env=config.env.replace(control_hz=50))
+    assert at_50.steps == 400
 
 
 @pytest.mark.parametrize(
-    ("overrides", "message"),
+    ("env_overrides", "overrides", "message"),
     [
-        ({"task": "stack"}, r"^task: unknown task 'stack'"),
-        ({"control_hz": 30}, r"^control_hz: 30; allowed: \[50, 100\]$"),
-        ({"episodes": 0}, r"^episodes: expected an integer >= 1, got 0$"),
-        ({"seed": -1}, r"^seed: expected an integer in 0\.\.2\*\*32 - episodes, got -1$"),
-        ({"cameras": ("top", "roof")}, r"^cameras: unknown camera\(s\) \['roof'\]"),
-        ({"image_size": (0, 64)}, r"^image_size: expected two positive integers"),
-        ({"physics": "mjx"}, r"^physics: unknown profile 'mjx'"),
-        ({"envs": 0}, r"^envs: expected an integer >= 1, got 0$"),
-        ({"temporal_ensemble": -0.1}, r"^temporal_ensemble: expected None or a number >= 0, got -0\.1$"),
-        ({"fast_render": "yes"}, r"^fast_render: expected True or False, got 'yes'$"),
+        ({"task": "stack"}, {}, r"^task: unknown task 'stack'"),
+        ({"control_hz": 30}, {}, r"^control_hz: 30 is not supported; allowed: \[50, 100\]$"),
+        ({"mode": "ee"}, {}, r"^env\.mode: policies act in joint mode, got 'ee'$"),
+        ({}, {"env": "transfer_cube"}, r"^env: expected an EnvConfig, got str$"),
+        ({}, {"episodes": 0}, r"^episodes: expected an integer >= 1, got 0$"),
+        ({}, {"seed": -1}, r"^seed: expected an integer in 0\.\.2\*\*32 - episodes, got -1$"),
+        ({"cameras": ("top", "roof")}, {}, r"^cameras: unknown camera\(s\) \['roof'\]"),
+        ({"image_size": (0, 64)}, {}, r"^image_size: expected two positive integers"),
+        ({}, {"image_size": (0, 64)}, r"^image_size: expected None or two positive integers"),
+        ({"physics": "mjx"}, {}, r"^physics: unknown profile 'mjx'"),
+        ({}, {"num_envs": 0}, r"^num_envs: expected an integer >= 1, got 0$"),
+        ({}, {"temporal_ensemble": -0.1}, r"^temporal_ensemble: expected None or a number >= 0, got -0\.1$"),
+        ({"render": "fast"}, {}, r"^render: expected a RenderConfig, got str$"),
+        ({}, {"show_progress": "yes"}, r"^show_progress: expected True or False, got 'yes'$"),
     ],
 )
-def test_eval_config_errors_name_the_field(overrides, message):
+def test_eval_config_errors_name_the_field(env_overrides, overrides, message):
     with pytest.raises(ValueError, match=message) as error:
-        EvalConfig(**{"task": "transfer_cube", **overrides})
+        EvalConfig(**{"env": EnvConfig(**{"task": "transfer_cube", **env_overrides}), **overrides})
     assert "\n" not in str(error.value)

@@ -10,6 +10,8 @@ torch.set_num_threads(1)
 
 def tiny_config(**overrides) -> ACTConfig:
     settings = {
+        "state_size": 14,  # ALOHA's qpos and joint action widths
+        "action_size": 14,
         "d_model": 32,
         "n_heads": 4,
         "dim_feedforward": 64,
@@ -37,6 +39,7 @@ def batch(size=2, chunk=8, image=(64, 64), cameras=1, seed=0):
     ("overrides", "message"),
     [
         ({"chunk_size": 0}, r"expected positive values, got \{'chunk_size': 0\}"),
+        ({"state_size": 0}, r"expected positive values, got \{'state_size': 0\}"),
         (
             {"d_model": 30, "n_heads": 4},
             r"d_model must divide by n_heads and by 4, got d_model=30, n_heads=4",
@@ -50,8 +53,16 @@ def test_config_errors_name_the_values(overrides, message):
         tiny_config(**overrides)
 
 
+def test_sizes_are_required():
+    with pytest.raises(TypeError, match="state_size"):
+        ACTConfig()
+    with pytest.raises(TypeError, match="action_size"):
+        ACTConfig(state_size=14)
+
+
 def test_defaults_are_acts_sim_setting():
-    config = ACTConfig()
+    config = ACTConfig(14, 14)
+    assert (config.state_size, config.action_size) == (14, 14)
     values = (config.d_model, config.n_heads, config.dim_feedforward, config.n_encoder_layers)
     assert values == (512, 8, 3200, 4)
     assert (config.n_decoder_layers, config.chunk_size, config.latent_dim, config.kl_weight) == (
@@ -73,6 +84,14 @@ def test_shapes_in_training_and_inference():
         first, posterior = model(data["images"], data["qpos"])
         second, _ = model(data["images"], data["qpos"])
     assert posterior is None and torch.equal(first, second)  # z = 0: deterministic
+
+
+def test_state_and_action_sizes_come_from_the_config():
+    model = ACT(tiny_config(state_size=7, action_size=16))
+    data = batch()
+    qpos, action = data["qpos"][:, :7], torch.randn(2, 8, 16)
+    predicted, (mu, _) = model(data["images"], qpos, action, data["is_pad"])
+    assert predicted.shape == (2, 8, 16) and mu.shape == (2, 8)
 
 
 def test_every_trainable_parameter_gets_a_gradient():

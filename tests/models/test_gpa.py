@@ -16,6 +16,9 @@ def test_detector_outputs_per_arm_pose_and_validity():
     detector = GraspPoseDetector(n_cameras=2)
     pose, logit = detector(torch.randint(0, 256, (3, 2, 3, 64, 64), dtype=torch.uint8))
     assert pose.shape == (3, 2, 9) and logit.shape == (3, 2)
+    one_arm = GraspPoseDetector(n_arms=1, hidden=32)
+    pose, logit = one_arm(torch.randint(0, 256, (3, 1, 3, 64, 64), dtype=torch.uint8))
+    assert one_arm.n_arms == 1 and pose.shape == (3, 1, 9) and logit.shape == (3, 1)
 
 
 def test_grasp_loss_ignores_the_pose_of_invalid_arms():

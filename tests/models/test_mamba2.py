@@ -5,7 +5,7 @@ import importlib.util
 import pytest
 import torch
 
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.models import Normalizer
 from aloha_gpa.models.act import ACT, act_loss
 from aloha_gpa.models.factory import PolicyConfig, build_policy
 from aloha_gpa.models.mamba import Mamba
@@ -206,10 +206,10 @@ def test_unknown_mixer_is_reported():
 
 def test_build_policy_with_the_mamba2_mixer():
     config = PolicyConfig(act=tiny_config(), ram_layers=1, ram_d_state=8, ram_mixer="mamba2")
-    policy = build_policy("ram", config, Normalizer()).eval()
+    policy = build_policy("ram", config, Normalizer.identity(14, 14)).eval()
     assert isinstance(policy.network.encoder.layers[0].mamba, Mamba2)
     data = batch(size=1)
     chunk = policy.predict_action_chunk({"images": data["images"], "qpos": data["qpos"]})
     assert chunk.shape == (1, 8, 14) and torch.isfinite(chunk).all()
-    default = build_policy("ram", PolicyConfig(act=tiny_config(), ram_layers=1), Normalizer())
+    default = build_policy("ram", PolicyConfig(act=tiny_config(), ram_layers=1), Normalizer.identity(14, 14))
     assert isinstance(default.network.encoder.layers[0].mamba, Mamba)

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.models import Normalizer
 from aloha_gpa.models.ensembling import TemporalEnsembler
 from aloha_gpa.models.factory import POLICY_NAMES, PolicyConfig, build_policy
 from aloha_gpa.models.gpa import GraspPoseDetector
@@ -86,7 +86,7 @@ def test_outputs_are_unnormalised_and_survive_a_state_dict_round_trip():
 
 
 def test_temporal_ensembling_predicts_every_step():
-    policy = make(temporal_ensemble_coeff=0.01)
+    policy = make(temporal_ensemble=0.01)
     obs = observation()
     first = policy.select_action(obs)
     torch.testing.assert_close(first, policy.predict_action_chunk(obs)[:, 0])
@@ -104,6 +104,8 @@ def test_bf16_stays_close_to_fp32():
 
 
 def test_bad_requests_are_reported():
+    with pytest.raises(TypeError, match="act"):
+        PolicyConfig()  # the ACT config (its state and action sizes) is required
     with pytest.raises(ValueError, match=r"policy: unknown name 'diffusion'; allowed: \['act', 'ram'"):
         build_policy("diffusion", PolicyConfig(act=tiny_config()), normalizer())
     with pytest.raises(ValueError, match="needs a pretrained grasp detector"):
@@ -132,7 +134,7 @@ def test_each_policy_overfits_one_tiny_batch(name):
     torch.manual_seed(0)
     config = PolicyConfig(act=tiny_config(dropout=0.0), ram_layers=1, ram_d_state=8)
     detector = GraspPoseDetector() if name.startswith("gpa_") else None
-    policy = build_policy(name, config, Normalizer(), detector).train()
+    policy = build_policy(name, config, Normalizer.identity(14, 14), detector).train()
     data = batch(image=(32, 32))
     optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
     losses = []

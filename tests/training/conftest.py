@@ -5,30 +5,30 @@ import json
 import pytest
 import torch
 
-from aloha_gpa.data import write_episode
+from aloha_gpa.data import schema, write_episode
+from aloha_gpa.envs import EnvConfig, RenderConfig
 from data.conftest import synthetic_episode  # tests/ is on sys.path (rootdir conftest)
 
 torch.set_num_threads(1)
 
 SIZE = (60, 80)  # the smoke preset's image size, so frames are used as recorded
+ENV = EnvConfig("transfer_cube", cameras=("top",), image_size=SIZE, render=RenderConfig.fast())
+"""The environment the synthetic episodes claim to be recorded in (manifest's ``env``)."""
+
+
+def write_episodes(folder, filename=schema.episode_filename):
+    """The three synthetic episodes, named ``filename(index)``."""
+    for index in range(3):
+        write_episode(
+            folder / filename(index), synthetic_episode(24, cameras=("top",), size=SIZE, seed=index)
+        )
 
 
 @pytest.fixture(scope="session")
 def data_folder(tmp_path_factory):
     folder = tmp_path_factory.mktemp("episodes")
-    for index in range(3):
-        write_episode(
-            folder / f"episode_{index:03d}.hdf5",
-            synthetic_episode(24, cameras=("top",), size=SIZE, seed=index),
-        )
-    manifest = {  # as `aloha-gpa generate` writes it (the fields training reads)
-        "task": "transfer_cube",
-        "control_hz": 50,
-        "cameras": ["top"],
-        "image_size": list(SIZE),
-        "physics": "act2023",
-        "fast_render": True,
-    }
+    write_episodes(folder)
+    manifest = {"env": ENV.to_dict()}  # as `aloha-gpa generate` writes it (the field training reads)
     (folder / "manifest.json").write_text(json.dumps(manifest))
     return folder
 

@@ -3,7 +3,10 @@
 import json
 
 from aloha_gpa.cli import main as cli
+from aloha_gpa.envs import RenderConfig
 from aloha_gpa.training import make_train_config, train
+
+from .conftest import ENV
 
 
 def test_eval_of_a_checkpoint_writes_results_and_a_recording(data_folder, tmp_path, capsys):
@@ -15,7 +18,9 @@ def test_eval_of_a_checkpoint_writes_results_and_a_recording(data_folder, tmp_pa
     printed = capsys.readouterr().out
     assert "1 touch" in printed and str(out / "eval_info.json") in printed
     info = json.loads((out / "eval_info.json").read_text())
-    assert info["config"]["image_size"] == [60, 80] and info["config"]["fast_render"] is True
+    # rendered in the recording's env (size and look) for the policy's input size (here the same)
+    assert info["config"]["env"] == ENV.to_dict() and info["config"]["image_size"] == [60, 80]
+    assert RenderConfig(**info["config"]["env"]["render"]).is_fast
     assert len(info["episodes"]) == 1 and info["episodes"][0]["steps"] == 400
     assert recording.stat().st_size > 0
 

@@ -1,5 +1,6 @@
 """Training: presets, smoke runs of every policy, checkpoints, exact resume, errors, grasp pretraining."""
 
+import copy
 import json
 import shutil
 
@@ -7,7 +8,9 @@ import pytest
 import torch
 
 from aloha_gpa.cli import main as cli
-from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.data import Recording, read_recording
+from aloha_gpa.envs import RenderConfig
+from aloha_gpa.models import POLICY_NAMES, ACTConfig, PolicyConfig
 from aloha_gpa.training import (
     CheckpointError,
     TrainConfig,
@@ -17,10 +20,10 @@ from aloha_gpa.training import (
     make_train_config,
     train,
 )
-from aloha_gpa.training.checkpoint import read_tensors
+from aloha_gpa.training.checkpoint import read_tensors, upgrade_metadata
 from aloha_gpa.training.data import StepBatchSampler
 
-from .conftest import SIZE
+from .conftest import ENV, SIZE, write_episodes
 
 
 def smoke(policy, data, out, **overrides):
@@ -36,13 +39,14 @@ def observation(seed=0):
     }
 
 
-def test_presets_build_valid_configs(tmp_path):
+def test_presets_build_valid_configs(data_folder, tmp_path):
     for preset, size in (("paper", (480, 640)), ("cpu", (120, 160)), ("smoke", (60, 80))):
-        config = make_train_config("gpa_ram", tmp_path, tmp_path / "run", preset=preset)
+        config = make_train_config("gpa_ram", data_folder, tmp_path / "run", preset=preset)
         assert config.image_size == size
+        assert (config.model.act.state_size, config.model.act.action_size) == (14, 14)  # the data's env
         assert TrainConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
-    assert make_train_config("act", tmp_path, tmp_path, preset="cpu").model.inference.bf16
-    assert make_train_config("act", tmp_path, tmp_path, preset="paper").model.act.d_model == 512
+    assert make_train_config("act", data_folder, tmp_path, preset="cpu").model.inference.bf16
+    assert make_train_config("act", data_folder, tmp_path, preset="paper").model.act.d_model == 512
 
 
 @pytest.mark.parametrize(
@@ -56,7 +60,8 @@ def test_presets_build_valid_configs(tmp_path):
     ],
 )
 def test_config_errors_name_the_field(tmp_path, overrides, message):
-    values = {"policy": "act", "data": str(tmp_path), "out": str(tmp_path), **overrides}
+    model = PolicyConfig(act=ACTConfig(state_size=14, action_size=14))
+    values = {"policy": "act", "data": str(tmp_path), "out": str(tmp_path), "model": model, **overrides}
     with pytest.raises(ValueError, match=message):
         TrainConfig(**values)
 
@@ -90,7 +95,8 @@ def test_smoke_training_gives_a_checkpoint_that_acts_like_the_model(
         "best",
     }
     loaded, info = load_policy(run / "checkpoints" / "last")
-    assert info["policy"] == name and info["task"] == "transfer_cube" and info["image_size"] == SIZE
+    assert info["policy"] == name and info["env"] == ENV and info["image_size"] == SIZE
+    assert info["cameras"] == ("top",) and info["step"] == 4 and info["data"] == str(data_folder)
     summary.policy.eval()
     obs = observation()
     torch.testing.assert_close(loaded.predict_action_chunk(obs), summary.policy.predict_action_chunk(obs))
@@ -172,6 +178,7 @@ def test_pretrain_grasp_reports_validation_errors(data_folder, tmp_path, capsys)
     assert "validation position error" in printed and str(out) in printed
     meta = json.loads((out / "config.json").read_text())
     assert meta["val_frames"] > 0 and meta["validation"]["position_error_m"] > 0
+    assert meta["recording"] == read_recording(data_folder).to_dict() and meta["n_arms"] == 2
     assert load_detector(out, cameras=("top",), image_size=SIZE).n_cameras == 1
 
 
@@ -181,3 +188,57 @@ def test_pretrain_grasp_flag_trains_the_detector_first(data_folder, tmp_path):
     assert cli([*argv, "--steps", "2", "--out", str(run), "--pretrain-grasp"]) == 0
     assert (run / "grasp" / "model.safetensors").is_file()
     assert load_run_config(run).grasp_checkpoint == str(run / "grasp")
+
+
+def test_a_folder_with_an_old_manifest_still_trains(tmp_path):
+    """A data folder from before the EnvConfig: loose fields in manifest.json, zero-padded names."""
+    folder = tmp_path / "old"
+    folder.mkdir()
+    write_episodes(folder, lambda index: f"episode_{index:03d}.hdf5")
+    old = {
+        "task": "transfer_cube",
+        "control_hz": 50,
+        "cameras": ["top"],
+        "image_size": list(SIZE),
+        "physics": "act2023",
+        "fast_render": True,
+    }
+    (folder / "manifest.json").write_text(json.dumps(old))
+    assert read_recording(folder) == Recording(folder, ENV, 3)
+    train(smoke("act", folder, tmp_path / "run", steps=2), show_progress=False)
+    _, info = load_policy(tmp_path / "run")
+    assert info["env"] == ENV and info["data"] == str(folder)
+
+
+def format_1(meta):
+    """A (format 2) checkpoint's config.json as format 1 wrote it: the recording as loose ``data``
+    fields, ``state_dim`` / ``action_dim``, ``temporal_ensemble_coeff`` and ``num_workers``."""
+    meta = copy.deepcopy(meta)
+    recording = meta.pop("recording")
+    env = recording["env"]
+    settings = meta["train"]
+    act, inference = settings["model"]["act"], settings["model"]["inference"]
+    act["state_dim"], act["action_dim"] = act.pop("state_size"), act.pop("action_size")
+    inference["temporal_ensemble_coeff"] = inference.pop("temporal_ensemble")
+    settings["num_workers"] = settings.pop("loader_workers")
+    data = {key: env[key] for key in ("task", "control_hz", "cameras", "image_size", "physics")}
+    data["fast_render"] = RenderConfig(**env["render"]).is_fast
+    data["folder"], data["episodes"] = recording["folder"], recording["episodes"]
+    return {**meta, "format_version": 1, "data": data}
+
+
+def test_a_format_1_checkpoint_loads_and_acts_the_same(data_folder, tmp_path):
+    train(smoke("act", data_folder, tmp_path / "run", steps=2), show_progress=False)
+    last = tmp_path / "run" / "checkpoints" / "last"
+    meta = json.loads((last / "config.json").read_text())
+    assert meta["format_version"] == 2
+    policy, info = load_policy(last)
+    old = format_1(meta)
+    assert set(old) == {"format_version", "train", "data", "step"} and old["data"]["fast_render"] is True
+    assert upgrade_metadata(old) == meta  # format 1 is read as the format 2 it came from
+    (last / "config.json").write_text(json.dumps(old))
+    old_policy, old_info = load_policy(last)
+    assert old_info == info and old_info["env"] == read_recording(data_folder).env == ENV
+    obs = observation()
+    assert torch.equal(old_policy.predict_action_chunk(obs), policy.predict_action_chunk(obs))
+    assert torch.equal(old_policy.select_action(obs), policy.select_action(obs))

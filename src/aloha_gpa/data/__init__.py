@@ -1,4 +1,4 @@
-"""Scripted demonstrations, the HDF5 episode format and the training datasets."""
+"""Scripted demonstrations, the HDF5 episode format, data folders and the training datasets."""
 
 from aloha_gpa.data.dataset import DemoDataset, GraspDataset, split_episodes
 from aloha_gpa.data.episode import (
@@ -11,7 +11,8 @@ from aloha_gpa.data.episode import (
     write_episode,
 )
 from aloha_gpa.data.grasps import GripperKinematics, grasp_events
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.data.recordings import Recording, episode_files, read_recording
+from aloha_gpa.data.stats import normalization_stats
 
 __all__ = [
     "DemoDataset",
@@ -21,9 +22,12 @@ __all__ = [
     "EpisodeSummary",
     "GraspDataset",
     "GripperKinematics",
-    "Normalizer",
+    "Recording",
+    "episode_files",
     "grasp_events",
+    "normalization_stats",
     "read_episode",
+    "read_recording",
     "split_episodes",
     "summarize_episode",
     "write_episode",

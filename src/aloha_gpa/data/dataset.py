@@ -10,10 +10,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from aloha_gpa.constants import ARMS
+from aloha_gpa import batch
+from aloha_gpa.data import schema
 from aloha_gpa.data.episode import read_episode
 from aloha_gpa.data.frames import DEFAULT_MEMORY_BUDGET, FrameStore
-from aloha_gpa.data.grasps import POSE_SIZE, GripperKinematics, grasp_events
+from aloha_gpa.data.grasps import GripperKinematics, grasp_events
+from aloha_gpa.envs.aloha.constants import ARMS
+from aloha_gpa.geometry import POSE_SIZE
 
 
 def split_episodes(
@@ -22,13 +25,13 @@ def split_episodes(
     """Seeded episode-level split into (train, val); both non-empty when there are >= 2 episodes."""
     if not 0.0 <= val_fraction < 1.0:
         raise ValueError(f"val_fraction: expected a value in [0, 1), got {val_fraction}")
-    paths = sorted(Path(p) for p in paths)
+    paths = sorted((Path(p) for p in paths), key=schema.episode_sort_key)
     if not paths:
         raise ValueError("paths: expected at least one episode file")
     order = np.random.default_rng(seed).permutation(len(paths))
     n_val = min(max(round(val_fraction * len(paths)), int(val_fraction > 0)), len(paths) - 1)
-    val = sorted(paths[i] for i in order[:n_val])
-    train = sorted(paths[i] for i in order[n_val:])
+    val = [paths[i] for i in sorted(order[:n_val])]  # both in index order, as ``paths``
+    train = [paths[i] for i in sorted(order[n_val:])]
     return train, val
 
 
@@ -84,12 +87,12 @@ class DemoDataset(Dataset):
         chunk[:valid] = actions
         is_pad = torch.arange(self.chunk_size) >= valid
         return {
-            "images": self.frames.frame(episode, t),
-            "qpos": self.qpos[episode][t],
-            "action": chunk,
-            "is_pad": is_pad,
-            "episode": torch.tensor(episode),
-            "t": torch.tensor(t),
+            batch.IMAGES: self.frames.frame(episode, t),
+            batch.QPOS: self.qpos[episode][t],
+            batch.ACTION: chunk,
+            batch.IS_PAD: is_pad,
+            batch.EPISODE: torch.tensor(episode),
+            batch.STEP: torch.tensor(t),
         }
 
 
@@ -115,6 +118,7 @@ class GraspDataset(Dataset):
         self.frames = FrameStore(
             paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
         )
+        self.n_arms = len(ARMS)
         kinematics = GripperKinematics()
         self.items: list[tuple[int, int, torch.Tensor, torch.Tensor]] = []
         for episode_index, path in enumerate(self.frames.paths):
@@ -148,4 +152,4 @@ class GraspDataset(Dataset):
 
     def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
         episode, t, pose, valid = self.items[item]
-        return {"images": self.frames.frame(episode, t), "pose": pose, "valid": valid}
+        return {batch.IMAGES: self.frames.frame(episode, t), batch.POSE: pose, batch.VALID: valid}

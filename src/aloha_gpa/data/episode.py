@@ -27,7 +27,7 @@ class EpisodeInfo:
     initial_env_state: np.ndarray
     success: bool
     strict_success: bool
-    max_reward: int
+    max_stage: int
     grasp_steps: dict[str, np.ndarray] = field(default_factory=dict)
     schema_version: int = schema.SCHEMA_VERSION
 
@@ -146,7 +146,7 @@ def _read_info(file: h5py.File, path: Path) -> EpisodeInfo | None:
         initial_env_state=np.asarray(attrs[schema.ATTR_INITIAL_ENV_STATE], dtype=np.float64),
         success=bool(attrs[schema.ATTR_SUCCESS]),
         strict_success=bool(attrs[schema.ATTR_STRICT_SUCCESS]),
-        max_reward=int(attrs[schema.ATTR_MAX_REWARD]),
+        max_stage=int(attrs[schema.ATTR_MAX_STAGE]),
         grasp_steps={
             arm: np.asarray(attrs[key], dtype=np.int64) for arm, key in schema.ATTR_GRASP_STEPS.items()
         },
@@ -236,6 +236,6 @@ def _write_info(file: h5py.File, info: EpisodeInfo) -> None:
     attrs[schema.ATTR_INITIAL_ENV_STATE] = np.asarray(info.initial_env_state, np.float64)
     attrs[schema.ATTR_SUCCESS] = info.success
     attrs[schema.ATTR_STRICT_SUCCESS] = info.strict_success
-    attrs[schema.ATTR_MAX_REWARD] = info.max_reward
+    attrs[schema.ATTR_MAX_STAGE] = info.max_stage
     for arm, key in schema.ATTR_GRASP_STEPS.items():
         attrs[key] = np.asarray(info.grasp_steps.get(arm, []), dtype=np.int64)

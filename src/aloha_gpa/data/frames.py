@@ -22,8 +22,12 @@ DEFAULT_MEMORY_BUDGET = 4 * 1024**3
 """Image bytes up to which a set is loaded into memory (4 GiB)."""
 
 
-def _to_chw(frames: np.ndarray, image_size: tuple[int, int] | None) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, 3, h, w) uint8, resized with antialiasing when asked."""
+def prepare_frames(frames: np.ndarray, image_size: tuple[int, int] | None) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, 3, h, w) uint8, resized (bilinear, antialiased) when asked.
+
+    Every frame a policy sees goes through this: training frames from the files, and the
+    evaluation frames rendered at the recorded size (``evaluation.rollout.policy_observation``).
+    """
     tensor = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
     if image_size is not None and tuple(tensor.shape[-2:]) != tuple(image_size):
         tensor = F.resize(tensor, list(image_size), antialias=True)
@@ -91,7 +95,9 @@ class FrameStore:
 
     def _load_episode(self, path: Path) -> torch.Tensor:
         with h5py.File(path, "r") as file:
-            per_camera = [_to_chw(file[f"{schema.IMAGES}/{c}"][()], self.image_size) for c in self.cameras]
+            per_camera = [
+                prepare_frames(file[f"{schema.IMAGES}/{c}"][()], self.image_size) for c in self.cameras
+            ]
         return torch.stack(per_camera, dim=1)  # (T, n_cameras, 3, h, w)
 
     def _handle(self, path: Path) -> h5py.File:
@@ -107,7 +113,7 @@ class FrameStore:
             return self._frames[episode][t]
         file = self._handle(self.paths[episode])
         images = [file[f"{schema.IMAGES}/{c}"][t : t + 1] for c in self.cameras]
-        return torch.cat([_to_chw(image, self.image_size) for image in images])
+        return torch.cat([prepare_frames(image, self.image_size) for image in images])
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)

@@ -5,7 +5,7 @@ replaced by the commanded, normalised finger controls) become the joint-space ac
 replayed in the joint scene from the same object pose, and success is judged on the replay.
 A first, render-free pass finds which seeds succeed (fast: physics only), so the seed of every
 episode is known before any image is drawn; the second pass replays the chosen seeds with the
-cameras on and writes ``episode_000.hdf5`` ... atomically. Valid files from an earlier run with
+cameras on and writes ``episode_0.hdf5`` ... atomically. Valid files from an earlier run with
 the same arguments are kept, so an interrupted run resumes where it stopped and ends with the
 same files as an uninterrupted one.
 """
@@ -27,19 +27,15 @@ from dm_control.rl import control
 from dm_env import TimeStep
 from tqdm import tqdm
 
+from aloha_gpa import batch as keys
 from aloha_gpa import envs
-from aloha_gpa.constants import (
-    CONTROL_RATES,
-    DEFAULT_IMAGE_SIZE,
-    EPISODE_DURATION_S,
-    MAX_REWARD,
-    normalize_gripper_position,
-)
 from aloha_gpa.data import schema
 from aloha_gpa.data.episode import Episode, EpisodeFormatError, EpisodeInfo, summarize_episode, write_episode
 from aloha_gpa.data.grasps import grasp_events
+from aloha_gpa.data.recordings import MANIFEST
 from aloha_gpa.data.scripted import POLICIES
-from aloha_gpa.envs.rendering import RenderConfig, check_cameras, check_image_size
+from aloha_gpa.envs import EnvConfig
+from aloha_gpa.envs.aloha.constants import GRIPPER_COLUMNS, normalize_gripper_position
 from aloha_gpa.files import write_json
 
 MAX_TRIES_PER_EPISODE = 10
@@ -51,56 +47,42 @@ class GenerateConfig:
     """What to record. Every field is checked on construction.
 
     Attributes:
-        task: ``transfer_cube`` or ``insertion``.
-        out: folder for ``episode_NNN.hdf5`` and ``manifest.json``.
+        env: the recording environment (task, rate, cameras, image size, physics, look); its mode
+            must be ``joint`` (the scripted ee rollout is replayed and recorded in joint mode) and
+            its seed is unused (every episode has its own).
+        out: folder for ``episode_N.hdf5`` and ``manifest.json``.
         episodes: number of episodes to write.
-        control_hz: 50 or 100.
-        cameras: cameras recorded into every file.
-        image_size: (height, width) of every frame.
         workers: processes recording in parallel.
         seed: first seed; episode seeds are the successful seeds from here on, in order.
         keep_failures: write failed episodes too (seeds ``seed .. seed+episodes-1``).
         compression: image compression, ``none``, ``lzf`` or ``gzip``.
-        fast_render: render without shadows and multisampling (``RenderConfig.fast()``).
-        physics: physics profile of both rollouts (``act2023`` or ``current``).
         noise: half-width (m) of per-step xyz noise in the scripted policy (0 = off).
     """
 
-    task: str
+    env: EnvConfig
     out: Path
     episodes: int = 50
-    control_hz: int = 50
-    cameras: tuple[str, ...] = ("top",)
-    image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE
     workers: int = 1
     seed: int = 0
     keep_failures: bool = False
     compression: str = "lzf"
-    fast_render: bool = False
-    physics: str = "act2023"
     noise: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.task not in envs.ALL_TASKS:
-            raise ValueError(f"task: unknown task {self.task!r}; allowed: {list(envs.ALL_TASKS)}")
-        if self.control_hz not in CONTROL_RATES:
-            raise ValueError(f"control_hz: {self.control_hz!r}; allowed: {list(CONTROL_RATES)}")
+        if not isinstance(self.env, EnvConfig):
+            raise ValueError(f"env: expected an EnvConfig, got {type(self.env).__name__}")
+        if self.env.task not in POLICIES:
+            raise ValueError(f"env.task: no scripted policy for {self.env.task!r}; allowed: {list(POLICIES)}")
+        if self.env.mode != "joint":
+            raise ValueError(f"env.mode: episodes are recorded in joint mode, got {self.env.mode!r}")
         if self.episodes < 1 or self.workers < 1:
             raise ValueError(f"episodes and workers: expected >= 1, got {self.episodes} and {self.workers}")
         if self.compression not in schema.COMPRESSIONS:
             raise ValueError(f"compression: {self.compression!r}; allowed: {list(schema.COMPRESSIONS)}")
-        if self.physics not in envs.PROFILES:
-            raise ValueError(f"physics: unknown profile {self.physics!r}; allowed: {list(envs.PROFILES)}")
         if self.noise < 0:
             raise ValueError(f"noise: expected >= 0, got {self.noise}")
+        object.__setattr__(self, "env", self.env.replace(seed=None))
         object.__setattr__(self, "out", Path(self.out))
-        object.__setattr__(self, "cameras", check_cameras(self.cameras))
-        object.__setattr__(self, "image_size", check_image_size(self.image_size))
-
-    @property
-    def steps(self) -> int:
-        """Episode length in control steps."""
-        return round(EPISODE_DURATION_S * self.control_hz)
 
 
 @dataclass
@@ -110,14 +92,14 @@ class ScriptedRollout:
     seed: int
     actions: np.ndarray
     initial_env_state: np.ndarray
-    ee_max_reward: int
-    max_reward: int
+    ee_max_stage: int
+    max_stage: int
     success: bool
     strict_success: bool
 
 
 @dataclass
-class EpisodeRecord:
+class RecordedEpisode:
     """One written episode, as listed in the manifest."""
 
     index: int
@@ -125,27 +107,16 @@ class EpisodeRecord:
     file: str
     success: bool
     strict_success: bool
-    max_reward: int
+    max_stage: int
     seconds: float = 0.0
     peak_rss_mb: float = 0.0
     kept_from_earlier_run: bool = False
 
 
 @lru_cache(maxsize=4)
-def _environment(
-    task: str, mode: str, control_hz: int, cameras: tuple, size: tuple, physics: str, fast: bool
-) -> control.Environment:
+def _environment(config: EnvConfig) -> control.Environment:
     """One environment per configuration and process, reseeded for every episode."""
-    render = RenderConfig.fast() if fast else None
-    return envs.load(
-        task,
-        mode=mode,
-        control_hz=control_hz,
-        cameras=cameras,
-        image_size=size,
-        physics=physics,
-        render=render,
-    )
+    return envs.make(config)
 
 
 def _reset(env: control.Environment, seed: int) -> TimeStep:
@@ -154,97 +125,87 @@ def _reset(env: control.Environment, seed: int) -> TimeStep:
     return env.reset()
 
 
-def rollout_scripted(
-    task: str, control_hz: int, seed: int, physics: str, noise: float = 0.0
-) -> ScriptedRollout:
-    """Run the scripted policy in the ee scene and replay its joints (no rendering)."""
-    ee_env = _environment(task, "ee", control_hz, (), (1, 1), physics, False)
+def rollout_scripted(env: EnvConfig, seed: int, noise: float = 0.0) -> ScriptedRollout:
+    """Run the scripted policy in the ee scene of ``env`` and replay its joints (no rendering)."""
+    state_only = env.replace(cameras=(), seed=None)
+    ee_env = _environment(state_only.replace(mode="ee"))
     observation = _reset(ee_env, seed).observation
-    policy = POLICIES[task](control_hz, noise=noise, seed=seed)
+    policy = POLICIES[env.task](env.control_hz, noise=noise, seed=seed)
     policy.reset(observation)
-    steps = round(EPISODE_DURATION_S * control_hz)
-    actions = np.empty((steps, schema.STATE_SIZE))
-    for t in range(steps):
+    actions = np.empty((env.steps, env.action_size))
+    for t in range(env.steps):
         actions[t] = joint_action(observation)
         observation = ee_env.step(policy()).observation
-    ee_max_reward = ee_env.task.progress.max_stage
+    ee_max_stage = ee_env.task.progress.max_stage
     initial = np.asarray(ee_env.task.initial_env_state)
 
-    joint_env = _environment(task, "joint", control_hz, (), (1, 1), physics, False)
-    replay_initial = _reset(joint_env, seed).observation["env_state"]
+    joint_env = _environment(state_only.replace(mode="joint"))
+    replay_initial = _reset(joint_env, seed).observation[keys.ENV_STATE]
     if not np.array_equal(replay_initial, initial):
         raise RuntimeError(f"seed {seed}: the replay drew another object pose than the ee rollout")
     for action in actions:
         joint_env.step(action)
     progress = joint_env.task.progress
     return ScriptedRollout(
-        seed, actions, initial, ee_max_reward, progress.max_stage, progress.success, progress.strict_success
+        seed, actions, initial, ee_max_stage, progress.max_stage, progress.success, progress.strict_success
     )
 
 
 def joint_action(ee_observation: dict[str, np.ndarray]) -> np.ndarray:
     """ACT's joint-space action from an ee observation: qpos with the grippers replaced by the
-    normalised commanded finger controls (left finger ctrl of each arm)."""
-    action = ee_observation["qpos"].copy()
+    normalised commanded finger controls (the left finger ctrl of each arm)."""
+    action = ee_observation[keys.QPOS].copy()
     controls = ee_observation["gripper_ctrl"]
-    action[6] = normalize_gripper_position(controls[0])
-    action[13] = normalize_gripper_position(controls[2])
+    for arm_index, column in enumerate(GRIPPER_COLUMNS.values()):
+        action[column] = normalize_gripper_position(controls[2 * arm_index])
     return action
 
 
 def record_episode(config: GenerateConfig, rollout: ScriptedRollout) -> Episode:
     """Replay ``rollout`` in the joint scene with the cameras on and collect the episode."""
-    env = _environment(
-        config.task,
-        "joint",
-        config.control_hz,
-        config.cameras,
-        config.image_size,
-        config.physics,
-        config.fast_render,
-    )
+    env = _environment(config.env)
     time_step = _reset(env, rollout.seed)
-    steps = len(rollout.actions)
-    qpos, qvel = np.empty((steps, 14)), np.empty((steps, 14))
-    height, width = config.image_size
-    images = {camera: np.empty((steps, height, width, 3), np.uint8) for camera in config.cameras}
+    steps, state_size = len(rollout.actions), config.env.state_size
+    qpos, qvel = np.empty((steps, state_size)), np.empty((steps, state_size))
+    height, width = config.env.image_size
+    images = {camera: np.empty((steps, height, width, 3), np.uint8) for camera in config.env.cameras}
     reward = np.empty(steps, np.uint8)
     for t, action in enumerate(rollout.actions):
         observation = time_step.observation
-        qpos[t], qvel[t] = observation["qpos"], observation["qvel"]
-        for camera in config.cameras:
-            images[camera][t] = observation["images"][camera]
+        qpos[t], qvel[t] = observation[keys.QPOS], observation[keys.QVEL]
+        for camera in config.env.cameras:
+            images[camera][t] = observation[keys.IMAGES][camera]
         time_step = env.step(action)
         reward[t] = int(time_step.reward)
     progress = env.task.progress
-    if progress.max_stage != rollout.max_reward:
+    if progress.max_stage != rollout.max_stage:
         raise RuntimeError(f"seed {rollout.seed}: the rendered replay differs from the state-only replay")
     info = EpisodeInfo(
-        task=config.task,
-        control_hz=config.control_hz,
+        task=config.env.task,
+        control_hz=config.env.control_hz,
         seed=rollout.seed,
-        physics=config.physics,
+        physics=config.env.physics,
         initial_env_state=rollout.initial_env_state,
         success=progress.success,
         strict_success=progress.strict_success,
-        max_reward=progress.max_stage,
+        max_stage=progress.max_stage,
         grasp_steps=grasp_events(rollout.actions),
     )
     return Episode(qpos=qpos, qvel=qvel, action=rollout.actions, images=images, reward=reward, info=info)
 
 
-def _record_job(job: tuple[GenerateConfig, int, ScriptedRollout]) -> EpisodeRecord:
+def _record_job(job: tuple[GenerateConfig, int, ScriptedRollout]) -> RecordedEpisode:
     config, index, rollout = job
     start = time.perf_counter()
     episode = record_episode(config, rollout)
     path = write_episode(config.out / schema.episode_filename(index), episode, compression=config.compression)
-    return EpisodeRecord(
+    return RecordedEpisode(
         index=index,
         seed=rollout.seed,
         file=path.name,
         success=episode.info.success,
         strict_success=episode.info.strict_success,
-        max_reward=episode.info.max_reward,
+        max_stage=episode.info.max_stage,
         seconds=time.perf_counter() - start,
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
@@ -252,7 +213,7 @@ def _record_job(job: tuple[GenerateConfig, int, ScriptedRollout]) -> EpisodeReco
 
 def _rollout_job(job: tuple[GenerateConfig, int]) -> ScriptedRollout:
     config, seed = job
-    return rollout_scripted(config.task, config.control_hz, seed, config.physics, config.noise)
+    return rollout_scripted(config.env, seed, config.noise)
 
 
 def _init_worker(gl_threads: int) -> None:
@@ -285,24 +246,29 @@ class _Runner:
         return (self.pool.imap if ordered else self.pool.imap_unordered)(function, jobs)
 
 
-def _plan(config: GenerateConfig, runner: _Runner, show: bool) -> tuple[list[ScriptedRollout], list[int]]:
-    """Roll out seeds in order until enough succeed; returns (chosen rollouts, all seeds tried)."""
+def _plan(
+    config: GenerateConfig, runner: _Runner, show: bool
+) -> tuple[list[ScriptedRollout], dict[int, bool]]:
+    """Roll out seeds in order until enough succeed; returns (chosen rollouts, {seed tried: success})."""
     if config.keep_failures:
-        seeds = list(range(config.seed, config.seed + config.episodes))
-        return list(runner.map(_rollout_job, [(config, s) for s in seeds])), seeds
-    chosen, tried = [], []
+        seeds = range(config.seed, config.seed + config.episodes)
+        rollouts = list(runner.map(_rollout_job, [(config, s) for s in seeds]))
+        return rollouts, {r.seed: r.success for r in rollouts}
+    chosen: list[ScriptedRollout] = []
+    tried: dict[int, bool] = {}
     limit = config.seed + MAX_TRIES_PER_EPISODE * config.episodes
     with tqdm(total=config.episodes, desc="scripted rollouts", unit="demo", disable=not show) as bar:
         while len(chosen) < config.episodes:
             first = config.seed + len(tried)
             if first >= limit:
+                env = config.env
                 raise RuntimeError(
-                    f"only {len(chosen)} of {config.episodes} scripted episodes succeeded in "
-                    f"{len(tried)} seeds ({config.task}, {config.control_hz} Hz, physics={config.physics})"
+                    f"only {len(chosen)} of {config.episodes} scripted episodes succeeded in {len(tried)} "
+                    f"seeds ({env.task}, {env.control_hz} Hz, physics={env.physics})"
                 )
             batch = range(first, min(limit, first + max(config.workers, config.episodes - len(chosen))))
             for rollout in runner.map(_rollout_job, [(config, s) for s in batch]):
-                tried.append(rollout.seed)
+                tried[rollout.seed] = rollout.success
                 if rollout.success and len(chosen) < config.episodes:
                     chosen.append(rollout)
                     bar.update(1)
@@ -316,12 +282,11 @@ def _is_complete(path: Path, config: GenerateConfig, seed: int) -> bool:
         summary = summarize_episode(path)
     except EpisodeFormatError:
         return False
-    info = summary.info
+    info, env = summary.info, config.env
     return (
         info is not None
-        and (summary.length, summary.cameras, summary.image_size)
-        == (config.steps, config.cameras, config.image_size)
-        and (info.task, info.control_hz, info.physics) == (config.task, config.control_hz, config.physics)
+        and (summary.length, summary.cameras, summary.image_size) == (env.steps, env.cameras, env.image_size)
+        and (info.task, info.control_hz, info.physics) == (env.task, env.control_hz, env.physics)
         and info.seed == seed
     )
 
@@ -329,13 +294,13 @@ def _is_complete(path: Path, config: GenerateConfig, seed: int) -> bool:
 def generate(config: GenerateConfig, *, show_progress: bool = True) -> dict:
     """Record ``config.episodes`` demonstrations into ``config.out``; returns the manifest."""
     config.out.mkdir(parents=True, exist_ok=True)
-    for stale in config.out.glob("episode_*.hdf5.tmp-*"):  # left by a killed worker
+    for stale in config.out.glob(f"{schema.EPISODE_GLOB}.tmp-*"):  # left by a killed worker
         stale.unlink()
     start = time.perf_counter()
     with _Runner(config.workers) as runner:
         chosen, tried = _plan(config, runner, show_progress)
         planned_s = time.perf_counter() - start
-        records: dict[int, EpisodeRecord] = {}
+        records: dict[int, RecordedEpisode] = {}
         jobs = []
         for index, rollout in enumerate(chosen):
             path = config.out / schema.episode_filename(index)
@@ -357,18 +322,18 @@ def generate(config: GenerateConfig, *, show_progress: bool = True) -> dict:
                 bar.set_postfix(success=f"{sum(r.success for r in records.values())}/{len(records)}")
     ordered = [records[i] for i in sorted(records)]
     manifest = _manifest(config, chosen, tried, ordered, planned_s, time.perf_counter() - start)
-    write_json(config.out / "manifest.json", manifest)
+    write_json(config.out / MANIFEST, manifest)
     return manifest
 
 
-def _kept_record(index: int, path: Path, rollout: ScriptedRollout) -> EpisodeRecord:
-    return EpisodeRecord(
+def _kept_record(index: int, path: Path, rollout: ScriptedRollout) -> RecordedEpisode:
+    return RecordedEpisode(
         index=index,
         seed=rollout.seed,
         file=path.name,
         success=rollout.success,
         strict_success=rollout.strict_success,
-        max_reward=rollout.max_reward,
+        max_stage=rollout.max_stage,
         kept_from_earlier_run=True,
     )
 
@@ -376,36 +341,27 @@ def _kept_record(index: int, path: Path, rollout: ScriptedRollout) -> EpisodeRec
 def _manifest(
     config: GenerateConfig,
     chosen: list[ScriptedRollout],
-    tried: list[int],
-    records: list[EpisodeRecord],
+    tried: dict[int, bool],
+    records: list[RecordedEpisode],
     planned_s: float,
     total_s: float,
 ) -> dict:
     """Everything a later reader needs to know about a recording, as JSON-ready data."""
-    ee_max_reward = {r.seed: r.ee_max_reward for r in chosen}
-    failed = (
-        [r.seed for r in records if not r.success]
-        if config.keep_failures
-        else sorted(set(tried) - set(ee_max_reward))
-    )
+    ee_max_stage = {r.seed: r.ee_max_stage for r in chosen}
+    failed = [seed for seed, success in tried.items() if not success]
     recorded = [r for r in records if not r.kept_from_earlier_run]
-    stages = range(1, MAX_REWARD + 1)
+    stages = range(1, config.env.suite.max_stage(config.env.task) + 1)
     return {
-        "task": config.task,
-        "control_hz": config.control_hz,
-        "cameras": list(config.cameras),
-        "image_size": list(config.image_size),
-        "physics": config.physics,
+        "env": config.env.to_dict(),
         "compression": config.compression,
-        "fast_render": config.fast_render,
         "noise": config.noise,
         "first_seed": config.seed,
         "keep_failures": config.keep_failures,
-        "seeds_tried": tried,
+        "seeds_tried": list(tried),
         "failed_seeds": failed,
         "scripted_success_rate": 1 - len(failed) / len(tried),
-        "stage_rates": {f">={s}": sum(r.max_reward >= s for r in records) / len(records) for s in stages},
-        "episodes": [{**asdict(r), "ee_max_reward": ee_max_reward[r.seed]} for r in records],
+        "stage_rates": {f">={s}": sum(r.max_stage >= s for r in records) / len(records) for s in stages},
+        "episodes": [{**asdict(r), "ee_max_stage": ee_max_stage[r.seed]} for r in records],
         "timings": {
             "total_s": total_s,
             "scripted_rollouts_s": planned_s,

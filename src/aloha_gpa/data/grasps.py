@@ -13,39 +13,31 @@ from functools import cached_property
 import mujoco
 import numpy as np
 
-from aloha_gpa.constants import (
+from aloha_gpa.envs.aloha.constants import (
     ARM_JOINTS,
     ARMS,
     FINGER_JOINTS,
+    GRIPPER_COLUMNS,
     gripper_body,
     joint_name,
     unnormalize_gripper_position,
 )
-from aloha_gpa.envs.physics import scene_path
+from aloha_gpa.envs.aloha.physics import scene_path
+from aloha_gpa.geometry import POSE_SIZE, rotation_6d
 
 CLOSE_THRESHOLD = 0.5
 """Normalised gripper command at which a closing gripper counts as closed."""
-GRIPPER_COLUMN = {"left": len(ARM_JOINTS), "right": 2 * len(ARM_JOINTS) + 1}
-"""Column of each arm's gripper in a 14-D qpos / action vector."""
-POSE_SIZE = 9
-"""Position (3) + 6-D rotation (6)."""
 
 
 def grasp_events(action: np.ndarray) -> dict[str, np.ndarray]:
     """Per arm, the steps at which the commanded gripper goes from open to closed: (n,) int64."""
     action = np.asarray(action)
     events = {}
-    for arm, column in GRIPPER_COLUMN.items():
+    for arm, column in GRIPPER_COLUMNS.items():
         command = action[:, column]
         closing = (command[:-1] > CLOSE_THRESHOLD) & (command[1:] <= CLOSE_THRESHOLD)
         events[arm] = np.flatnonzero(closing).astype(np.int64) + 1
     return events
-
-
-def rotation_6d(matrix: np.ndarray) -> np.ndarray:
-    """First two columns of a 3x3 rotation matrix, column-major: (6,)."""
-    matrix = np.asarray(matrix).reshape(3, 3)
-    return np.concatenate([matrix[:, 0], matrix[:, 1]])
 
 
 class GripperKinematics:

@@ -21,18 +21,30 @@ key                             kind    dtype      shape  meaning
 ``initial_env_state``           attr    float64    7|14   object qpos at reset
 ``success``                     attr    bool              max reward reached 4 (ACT's rule)
 ``strict_success``              attr    bool              the task's strict success
-``max_reward``                  attr    int               highest stage over the episode
+``max_reward``                  attr    int               highest stage over the episode (*)
 ``grasp_steps_left``            attr    int64      n      steps where the left gripper closes
 ``grasp_steps_right``           attr    int64      n      steps where the right gripper closes
 =============================== ======= ========== ===== ==========================================
 
 Files written by ACT's own recorder carry only the keys marked ACT; they read as well (our
 metadata is then ``None``). qpos/qvel/action may be float32 or float64 on read.
+
+(*) The library calls this value ``max_stage`` (``EpisodeInfo.max_stage``, evaluation records);
+the attribute keeps the name ``max_reward`` so that files recorded earlier stay readable.
+
+File names are ACT's: ``episode_0.hdf5``, ``episode_1.hdf5``, ... (ACT's ``load_data`` opens
+``episode_{i}.hdf5`` for i in 0..n-1). Folders written before this naming
+(``episode_000.hdf5``) read too: :func:`episode_index` parses both.
 """
 
 from __future__ import annotations
 
+import os
+import re
 from dataclasses import dataclass
+from pathlib import Path
+
+from aloha_gpa.envs.aloha.constants import STATE_SIZE
 
 SCHEMA_VERSION = 1
 """Bumped whenever a key, dtype or meaning changes."""
@@ -42,9 +54,6 @@ QVEL = "/observations/qvel"
 IMAGES = "/observations/images"
 ACTION = "/action"
 REWARD = "/reward"
-
-STATE_SIZE = 14
-"""Width of qpos, qvel and action."""
 
 
 @dataclass(frozen=True)
@@ -80,7 +89,7 @@ ATTR_PHYSICS = "physics"
 ATTR_INITIAL_ENV_STATE = "initial_env_state"
 ATTR_SUCCESS = "success"
 ATTR_STRICT_SUCCESS = "strict_success"
-ATTR_MAX_REWARD = "max_reward"
+ATTR_MAX_STAGE = "max_reward"  # the attribute's historical name, see the note above
 ATTR_GRASP_STEPS = {"left": "grasp_steps_left", "right": "grasp_steps_right"}
 
 OUR_ATTRS = (
@@ -92,7 +101,7 @@ OUR_ATTRS = (
     ATTR_INITIAL_ENV_STATE,
     ATTR_SUCCESS,
     ATTR_STRICT_SUCCESS,
-    ATTR_MAX_REWARD,
+    ATTR_MAX_STAGE,
     *ATTR_GRASP_STEPS.values(),
 )
 """Attributes every file we write carries; a file with none of them is an ACT file."""
@@ -101,6 +110,26 @@ COMPRESSIONS = ("none", "lzf", "gzip")
 """Image compression choices (h5py filters; lzf and gzip need no plugin to read)."""
 
 
+EPISODE_GLOB = "episode_*.hdf5"
+"""Episode files of a folder (ACT's names and our earlier zero-padded ones)."""
+_EPISODE_NAME = re.compile(r"episode_(\d+)\.hdf5")
+
+
 def episode_filename(index: int) -> str:
-    """``episode_000.hdf5``-style name of episode ``index`` (ACT's naming)."""
-    return f"episode_{index:03d}.hdf5"
+    """ACT's name of episode ``index``: ``episode_{index}.hdf5``."""
+    return f"episode_{index}.hdf5"
+
+
+def episode_index(path: str | os.PathLike) -> int:
+    """The index in an episode file's name (``episode_7.hdf5`` or ``episode_007.hdf5`` -> 7)."""
+    match = _EPISODE_NAME.fullmatch(Path(path).name)
+    if match is None:
+        raise ValueError(f"{path}: not an episode file name (expected episode_<index>.hdf5)")
+    return int(match.group(1))
+
+
+def episode_sort_key(path: str | os.PathLike) -> tuple[str, int, str]:
+    """Sorts episode files by folder, then index (``episode_2`` before ``episode_10``), then name."""
+    path = Path(path)
+    match = _EPISODE_NAME.fullmatch(path.name)
+    return str(path.parent), int(match.group(1)) if match else -1, path.name

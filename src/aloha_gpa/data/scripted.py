@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from aloha_gpa.constants import ARMS
+from aloha_gpa import batch as keys
+from aloha_gpa.envs.aloha.constants import ARMS
 
 SCRIPT_RATE_HZ = 50
 """The rate ACT's waypoint step numbers were written for."""
@@ -110,7 +111,7 @@ class TransferCubePolicy(ScriptedPolicy):
 
     def waypoints(self, observation: dict[str, np.ndarray]) -> dict[str, list[Waypoint]]:
         left, right = observation["mocap_pose_left"], observation["mocap_pose_right"]
-        cube = observation["env_state"][:3]
+        cube = observation[keys.ENV_STATE][:3]
         pick = compose(right[3:], rotation((0, 1, 0), -60))
         meet_left = rotation((1, 0, 0), 90)
         identity = np.array([1.0, 0.0, 0.0, 0.0])
@@ -146,7 +147,7 @@ class InsertionPolicy(ScriptedPolicy):
 
     def waypoints(self, observation: dict[str, np.ndarray]) -> dict[str, list[Waypoint]]:
         left, right = observation["mocap_pose_left"], observation["mocap_pose_right"]
-        peg, socket = observation["env_state"][:3], observation["env_state"][7:10]
+        peg, socket = observation[keys.ENV_STATE][:3], observation[keys.ENV_STATE][7:10]
         pick_right = compose(right[3:], rotation((0, 1, 0), -60))
         pick_left = compose(right[3:], rotation((0, 1, 0), 60))
         meet, lift = self.meet_xyz, self.lift_right

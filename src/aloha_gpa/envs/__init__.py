@@ -1,24 +1,83 @@
-"""ALOHA simulation environments on dm_control, and their gymnasium registration.
+"""Environments: suites of dm_control tasks (``SUITES``), their settings (``EnvConfig``) and
+their gymnasium registration.
 
-``load(task, ...)`` returns a dm_control ``Environment``; ``gymnasium.make("aloha_gpa/...")``
-returns the same simulation behind gymnasium's API.
+``load(task, ...)`` returns a dm_control ``Environment`` of whichever suite defines ``task``;
+``gymnasium.make("aloha_gpa/...")`` returns the same simulation behind gymnasium's API. Importing
+this package imports no simulator: a suite's scene loads when an environment is made.
 """
 
-from aloha_gpa.envs.loading import ALL_TASKS, MODES, load
-from aloha_gpa.envs.profiles import PROFILES, PhysicsProfile
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from aloha_gpa.envs.config import EnvConfig, RenderConfig
 from aloha_gpa.envs.registration import GYM_IDS, register_gym_envs
-from aloha_gpa.envs.rendering import GLUnavailableError, RenderConfig
+from aloha_gpa.envs.suite import SUITES, Stage, Suite, suite_of
+
+if TYPE_CHECKING:
+    from dm_control.rl import control
 
 register_gym_envs()
+
+
+def make(config: EnvConfig, **options: Any) -> control.Environment:
+    """The dm_control ``Environment`` that ``config`` describes (built by its suite)."""
+    return config.suite.build(config, **options)
+
+
+def load(
+    task: str,
+    *,
+    mode: str | None = None,
+    control_hz: int | None = None,
+    cameras: tuple[str, ...] | None = None,
+    image_size: tuple[int, int] | None = None,
+    physics: str | None = None,
+    seed: int | None = None,
+    render: RenderConfig | None = None,
+) -> control.Environment:
+    """A dm_control ``Environment`` for ``task``; unset settings take its suite's defaults.
+
+    The settings are the fields of :class:`EnvConfig` (ALOHA's defaults: ``mode="joint"``,
+    ``control_hz=50``, ``cameras=("top",)``, ``image_size=(480, 640)``, ``physics="act2023"``,
+    the scene's own look). ``env.task.progress`` holds the stage, success and strict success;
+    ``env.physics.profile`` the physics profile.
+    """
+    config = EnvConfig(
+        task,
+        mode=mode,
+        control_hz=control_hz,
+        cameras=cameras,
+        image_size=image_size,
+        physics=physics,
+        render=RenderConfig() if render is None else render,
+        seed=seed,
+    )
+    return make(config)
+
+
+def __getattr__(name: str) -> Any:
+    """``ALL_TASKS`` (the ALOHA tasks) and ``GLUnavailableError``, resolved on first use."""
+    if name == "ALL_TASKS":
+        return SUITES["aloha"].tasks
+    if name == "GLUnavailableError":
+        from aloha_gpa.envs.rendering import GLUnavailableError
+
+        return GLUnavailableError
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ALL_TASKS",
     "GYM_IDS",
-    "MODES",
-    "PROFILES",
+    "SUITES",
+    "EnvConfig",
     "GLUnavailableError",
-    "PhysicsProfile",
     "RenderConfig",
+    "Stage",
+    "Suite",
     "load",
+    "make",
     "register_gym_envs",
+    "suite_of",
 ]

@@ -1,97 +1,92 @@
-"""gymnasium adapter over the dm_control ALOHA environments."""
+"""gymnasium adapter over any suite's dm_control environment.
+
+Spaces come from the environment's dm_env specs (uint8 arrays -> [0, 255] boxes, bounded arrays
+-> their bounds, other arrays -> unbounded float boxes); ``info`` from the task's ``progress``.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import dm_env
 import gymnasium
 import numpy as np
 from dm_control.rl import control
+from dm_env import specs
 from gymnasium import spaces
 
-from aloha_gpa.constants import DEFAULT_IMAGE_SIZE
-from aloha_gpa.envs.loading import load
-from aloha_gpa.envs.rendering import CameraRig, RenderConfig
+from aloha_gpa import batch as keys
+from aloha_gpa.envs.config import EnvConfig
+from aloha_gpa.envs.rendering import CameraRig
 
 
-def _vector(size: int) -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float64)
+def space_from_spec(spec: Any) -> spaces.Space | None:
+    """The gymnasium space of a (nested) dm_env spec; ``None`` for an empty dict."""
+    if isinstance(spec, Mapping):
+        fields = {key: space_from_spec(value) for key, value in spec.items()}
+        fields = {key: value for key, value in fields.items() if value is not None}
+        return spaces.Dict(fields) if fields else None  # gymnasium allows no empty Dict
+    if spec.dtype == np.uint8:
+        return spaces.Box(0, 255, shape=spec.shape, dtype=np.uint8)
+    if isinstance(spec, specs.BoundedArray):
+        low = np.broadcast_to(spec.minimum, spec.shape)
+        high = np.broadcast_to(spec.maximum, spec.shape)
+        return spaces.Box(low, high, dtype=np.float64)
+    return spaces.Box(-np.inf, np.inf, shape=spec.shape, dtype=np.float64)
 
 
-class AlohaGymEnv(gymnasium.Env):
-    """One ALOHA task behind gymnasium's API.
+class SuiteGymEnv(gymnasium.Env):
+    """One task of any suite behind gymnasium's API.
 
-    Observations are the dm_control observation dict (``qpos``, ``qvel``, ``env_state``,
-    ``images`` and, in ee mode, the mocap poses and gripper controls); with ``cameras=()`` the
-    ``images`` key is left out, since gymnasium allows no empty Dict space. The reward is the current
-    stage (0..4). ``terminated`` becomes true when the episode first reaches stage 4 (unless
-    ``terminate_on_success=False``); ``truncated`` at the 8 s time limit. ``info`` holds
-    ``stage``, ``max_stage``, ``is_success`` and ``is_strict_success``.
+    Built from an :class:`EnvConfig` (``config=``), or from a task name and its settings as
+    ``gymnasium.make`` passes them. Observations are the dm_control observation dict; with
+    ``cameras=()`` the ``images`` key is left out. The reward is the current stage.
+    ``terminated`` becomes true when the episode first reaches its last stage (unless
+    ``terminate_on_success=False``); ``truncated`` at the time limit. ``info`` holds ``stage``,
+    ``max_stage``, ``is_success`` and ``is_strict_success``. ``render_mode="rgb_array"`` renders
+    ``render_camera`` (default: the first camera, else the suite's default camera).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(
         self,
-        task: str,
+        task: str | None = None,
         *,
-        mode: str = "joint",
-        control_hz: int = 50,
-        cameras: tuple[str, ...] = ("top",),
-        image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
-        physics: str = "act2023",
-        render: RenderConfig | None = None,
+        config: EnvConfig | None = None,
         terminate_on_success: bool = True,
         render_mode: str | None = None,
-        render_camera: str = "top",
+        render_camera: str | None = None,
+        **settings: Any,
     ) -> None:
+        if (config is None) == (task is None) or (config is not None and settings):
+            raise ValueError("SuiteGymEnv: pass either config=EnvConfig(...) or a task with its settings")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r}; allowed: [None, 'rgb_array']")
-        self._env = load(
-            task,
-            mode=mode,
-            control_hz=control_hz,
-            cameras=cameras,
-            image_size=image_size,
-            physics=physics,
-            render=render,
-        )
-        self.task_name = task
+        self.config = config if config is not None else EnvConfig(task, **settings)
+        self._env = self.config.suite.build(self.config)
+        self.task_name = self.config.task
         self.terminate_on_success = terminate_on_success
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": control_hz}
+        self.metadata = {**self.metadata, "render_fps": self.config.control_hz}
+        camera = render_camera or (self.config.cameras or self.config.suite.default_cameras)[0]
+        self.config.replace(cameras=(camera,))  # checks the camera's name
         self._viewer_rig = CameraRig(
-            self._env.physics.model.ptr, (render_camera,), image_size, render or RenderConfig()
+            self._env.physics.model.ptr, (camera,), self.config.image_size, self.config.render
         )
-        low, high = self._env.action_spec().minimum, self._env.action_spec().maximum
-        self.action_space = spaces.Box(low=low, high=high, dtype=np.float64)
-        self.observation_space = self._observation_space()
+        self.action_space = space_from_spec(self._env.action_spec())
+        self.observation_space = space_from_spec(self._env.observation_spec())
 
     @property
     def dm_control_env(self) -> control.Environment:
         """The wrapped dm_control ``Environment``."""
         return self._env
 
-    def _observation_space(self) -> spaces.Dict:
-        task = self._env.task
-        height, width = task.image_size
-        images = {c: spaces.Box(0, 255, shape=(height, width, 3), dtype=np.uint8) for c in task.cameras}
-        fields = {
-            "qpos": _vector(14),
-            "qvel": _vector(14),
-            "env_state": _vector(self._env.physics.env_state().size),
-        }
-        if images:  # gymnasium allows no empty Dict space: state-only envs have no "images" key
-            fields["images"] = spaces.Dict(images)
-        if task.mode == "ee":
-            fields.update(mocap_pose_left=_vector(7), mocap_pose_right=_vector(7), gripper_ctrl=_vector(4))
-        return spaces.Dict(fields)
-
     def _observation(self, time_step: dm_env.TimeStep) -> dict[str, Any]:
         observation = dict(time_step.observation)
-        if not observation["images"]:
-            del observation["images"]
+        if not observation.get(keys.IMAGES, True):
+            del observation[keys.IMAGES]
         return observation
 
     def _info(self) -> dict[str, Any]:
@@ -128,4 +123,4 @@ class AlohaGymEnv(gymnasium.Env):
 
     def close(self) -> None:
         self._viewer_rig.close()
-        self._env.task.camera_rig(self._env.physics).close()
+        self._env.task.close()

@@ -1,4 +1,8 @@
-"""gymnasium ids for the ALOHA tasks, registered when ``aloha_gpa`` is imported."""
+"""gymnasium ids, registered by entry-point string when ``aloha_gpa`` is imported.
+
+Registration imports no scene: gymnasium imports ``gym_env`` (and the suite builds its scene)
+only when ``gymnasium.make`` is called, as gymnasium registers its own environments.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +21,6 @@ def register_gym_envs() -> None:
         if env_id not in gymnasium.registry:
             gymnasium.register(
                 id=env_id,
-                entry_point="aloha_gpa.envs.gym_env:AlohaGymEnv",
+                entry_point="aloha_gpa.envs.gym_env:SuiteGymEnv",
                 kwargs={"task": task},
             )

@@ -1,39 +1,18 @@
-"""Headless camera rendering: only the cameras asked for, with a few quality switches.
+"""Headless camera rendering of any MuJoCo scene: only the cameras asked for, in a given look.
 
-MuJoCo's own ``mujoco.Renderer`` does the work; this module picks the GL backend (EGL unless the
-user chose another), applies :class:`RenderConfig` and turns a missing GL library into one clear
-error instead of a fatal error from deep inside ``mjr_makeContext``.
+MuJoCo's own ``mujoco.Renderer`` does the work; this module applies a :class:`RenderConfig` and
+turns a missing GL library into one clear error instead of a fatal error from deep inside
+``mjr_makeContext``. (The GL backend is chosen at ``import aloha_gpa``, see ``aloha_gpa.gl``.)
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from aloha_gpa.constants import CAMERAS
-
-
-@dataclass(frozen=True)
-class RenderConfig:
-    """How camera images are drawn. The defaults keep the scene's own look.
-
-    Attributes:
-        shadows: draw shadow maps (the scene's lights cast them); about 3/4 of a frame's cost here.
-        reflections: draw reflections of reflective materials.
-        multisampling: keep the scene's 4x anti-aliasing (``visual/quality/offsamples``).
-    """
-
-    shadows: bool = True
-    reflections: bool = True
-    multisampling: bool = True
-
-    @classmethod
-    def fast(cls) -> RenderConfig:
-        """Shadows and multisampling off: about 7x cheaper frames, slightly flatter images."""
-        return cls(shadows=False, reflections=True, multisampling=False)
+from aloha_gpa.envs.config import RenderConfig
 
 
 class GLUnavailableError(RuntimeError):
@@ -102,27 +81,3 @@ class CameraRig:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def check_cameras(cameras: tuple[str, ...]) -> tuple[str, ...]:
-    """Validate camera names, returning them as a tuple; raises ``ValueError`` on unknown names."""
-    if isinstance(cameras, str):
-        cameras = (cameras,)
-    cameras = tuple(cameras)
-    unknown = [camera for camera in cameras if camera not in CAMERAS]
-    if unknown:
-        raise ValueError(f"cameras: unknown camera(s) {unknown}; allowed: {list(CAMERAS)}")
-    if len(set(cameras)) != len(cameras):
-        raise ValueError(f"cameras: each camera may appear once, got {list(cameras)}")
-    return cameras
-
-
-def check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
-    """Validate an (height, width) pair of positive integers."""
-    try:
-        height, width = (int(v) for v in image_size)
-    except (TypeError, ValueError):
-        raise ValueError(f"image_size: expected (height, width), got {image_size!r}") from None
-    if height <= 0 or width <= 0 or (height, width) != tuple(image_size):
-        raise ValueError(f"image_size: expected two positive integers, got {image_size!r}")
-    return height, width

@@ -1,26 +1,25 @@
-"""Evaluating policies in the ALOHA simulation: per-stage success rates with Wilson intervals.
+"""Evaluating policies in simulation: per-stage success rates with Wilson intervals, and speed.
 
-``evaluate(policy, EvalConfig(...))`` runs full 8 s episodes (in parallel with ``envs > 1``)
-and returns an :class:`EvalResult` (``summary()``, ``write(folder)``, ``format_table()``);
-:class:`ScriptedOracle` replays the scripted demonstrations as a policy to check the set-up.
+``evaluate(policy, EvalConfig(...))`` runs full episodes (in parallel with ``num_envs > 1``) and
+returns an :class:`EvalResult` (``summary()``, ``write(folder)``, ``format_table()``); the stages
+come from the task's suite (``envs.SUITES[...].stages``). :class:`ScriptedOracle` replays the
+scripted demonstrations as a policy to check the set-up; ``evaluation.speed`` measures the
+policies' inference latency (``aloha-gpa fps``).
 """
 
 from aloha_gpa.evaluation.config import EvalConfig
 from aloha_gpa.evaluation.oracle import ScriptedOracle
 from aloha_gpa.evaluation.results import INFO_FILE, EpisodeRecord, EvalResult
 from aloha_gpa.evaluation.rollout import EvalPolicy, StepLogger, evaluate, make_vector_env
-from aloha_gpa.evaluation.stages import STAGES, Stage
 from aloha_gpa.evaluation.stats import wilson_interval
 
 __all__ = [
     "INFO_FILE",
-    "STAGES",
     "EpisodeRecord",
     "EvalConfig",
     "EvalPolicy",
     "EvalResult",
     "ScriptedOracle",
-    "Stage",
     "StepLogger",
     "evaluate",
     "make_vector_env",

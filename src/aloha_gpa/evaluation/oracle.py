@@ -12,7 +12,9 @@ from collections.abc import Iterable
 import numpy as np
 import torch
 
+from aloha_gpa import batch as keys
 from aloha_gpa.data.generate import ScriptedRollout, rollout_scripted
+from aloha_gpa.envs import EnvConfig
 
 
 def _numpy(values: torch.Tensor | np.ndarray) -> np.ndarray:
@@ -24,15 +26,14 @@ def _numpy(values: torch.Tensor | np.ndarray) -> np.ndarray:
 class ScriptedOracle:
     """Replays ``rollout_scripted``'s joint actions, recognising each episode by its start state.
 
-    The rollouts of ``seeds`` are computed up front. On the first ``select_action`` after
-    ``reset()`` each batch row's ``obs["env_state"]`` is matched exactly against the rollouts'
-    ``initial_env_state``; from then on row ``b`` gets its rollout's action for the current step.
+    The rollouts of ``seeds`` in ``env`` (task, rate, physics) are computed up front. On the
+    first ``select_action`` after ``reset()`` each batch row's ``obs["env_state"]`` is matched
+    exactly against the rollouts' ``initial_env_state``; from then on row ``b`` gets its
+    rollout's action for the current step.
     """
 
-    def __init__(self, task: str, control_hz: int, physics: str, seeds: Iterable[int]) -> None:
-        self.rollouts: list[ScriptedRollout] = [
-            rollout_scripted(task, control_hz, seed, physics) for seed in seeds
-        ]
+    def __init__(self, env: EnvConfig, seeds: Iterable[int]) -> None:
+        self.rollouts: list[ScriptedRollout] = [rollout_scripted(env, seed) for seed in seeds]
         self.reset()
 
     def reset(self) -> None:
@@ -48,9 +49,9 @@ class ScriptedOracle:
         raise ValueError(f"env_state: {env_state} is the start of no scripted rollout (seeds {seeds})")
 
     def select_action(self, obs: dict[str, torch.Tensor]) -> np.ndarray:
-        """The scripted joint actions (B, 14) float64 for the current step."""
+        """The scripted joint actions (B, action_size) float64 for the current step."""
         if self._rows is None:
-            self._rows = [self._match(state) for state in _numpy(obs["env_state"])]
+            self._rows = [self._match(state) for state in _numpy(obs[keys.ENV_STATE])]
         steps = len(self._rows[0].actions)
         if self._step >= steps:
             raise RuntimeError(f"ScriptedOracle: the scripted episodes have only {steps} steps")

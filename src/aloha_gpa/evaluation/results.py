@@ -8,9 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from aloha_gpa.constants import MAX_REWARD
 from aloha_gpa.evaluation.config import EvalConfig
-from aloha_gpa.evaluation.stages import STAGES
 from aloha_gpa.evaluation.stats import wilson_interval
 from aloha_gpa.files import write_json
 
@@ -25,8 +23,8 @@ class EpisodeRecord:
     Attributes:
         index: position in the run (episode ``index`` used seed ``config.seed + index``).
         seed: the seed its object poses were drawn with.
-        max_stage: highest reward stage reached (0..4).
-        success: reached stage 4 (ACT's rule, the env's ``is_success``).
+        max_stage: highest reward stage reached (0 .. the task's last stage).
+        success: reached the last stage (ACT's rule, the env's ``is_success``).
         strict_success: the env's ``is_strict_success`` at the end of the episode.
         return_: sum of the per-step rewards (the stage after each step).
         steps: control steps run (always the full 8 s).
@@ -42,16 +40,12 @@ class EpisodeRecord:
     steps: int
     seconds: float
 
-    @property
-    def reached(self) -> dict[int, bool]:
-        """Whether the episode reached each stage 1..4 (``max_stage >= stage``)."""
-        return {stage: self.max_stage >= stage for stage in range(1, MAX_REWARD + 1)}
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready fields (``return_`` is written as ``return``, ``reached`` keyed "1".."4")."""
+    def to_dict(self, last_stage: int) -> dict[str, Any]:
+        """JSON-ready fields (``return_`` is written as ``return``) and ``reached``: whether each
+        stage ``"1"`` .. ``str(last_stage)`` was reached."""
         fields = asdict(self)
         fields["return"] = fields.pop("return_")
-        fields["reached"] = {str(stage): hit for stage, hit in self.reached.items()}
+        fields["reached"] = {str(stage): self.max_stage >= stage for stage in range(1, last_stage + 1)}
         return fields
 
 
@@ -69,7 +63,7 @@ class EvalResult:
 
     def summary(self) -> dict[str, Any]:
         """Rates of every stage, of success and strict success (95% Wilson intervals), mean return."""
-        n = len(self.episodes)
+        n, env = len(self.episodes), self.config.env
         if n == 0:
             raise ValueError("episodes: an evaluation result needs at least one episode")
         stages = {
@@ -78,12 +72,12 @@ class EvalResult:
                 "description": stage.description,
                 **_rate(sum(e.max_stage >= stage.number for e in self.episodes), n),
             }
-            for stage in STAGES[self.config.task]
+            for stage in env.suite.stages[env.task]
         }
         return {
-            "task": self.config.task,
-            "control_hz": self.config.control_hz,
-            "physics": self.config.physics,
+            "task": env.task,
+            "control_hz": env.control_hz,
+            "physics": env.physics,
             "episodes": n,
             "stages": stages,
             "success": _rate(sum(e.success for e in self.episodes), n),
@@ -95,10 +89,12 @@ class EvalResult:
         """Write ``eval_info.json`` (config, summary, episodes) atomically; returns its path."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
+        env = self.config.env
+        last_stage = env.suite.max_stage(env.task)
         payload = {
-            "config": asdict(self.config),
+            "config": self.config.to_dict(),
             "summary": self.summary(),
-            "episodes": [e.to_dict() for e in self.episodes],
+            "episodes": [e.to_dict(last_stage) for e in self.episodes],
         }
         return write_json(folder / INFO_FILE, payload)
 

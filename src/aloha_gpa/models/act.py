@@ -14,7 +14,6 @@ and decoder, ``forward(memory, pos, images) -> memory`` (``gpa.GraspAugmentation
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -22,6 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from aloha_gpa.models.backbones import ImageTokenizer
+from aloha_gpa.models.transformer import DecoderLayer, TransformerEncoder, sinusoid_table
 
 
 @dataclass
@@ -29,8 +29,8 @@ class ACTConfig:
     """ACT's hyper-parameters (defaults: the original sim setting).
 
     Attributes:
-        state_dim: width of qpos.
-        action_dim: width of one action.
+        state_size: width of qpos (the suite's ``state_sizes[mode]``; ALOHA: 14).
+        action_size: width of one action (the suite's ``action_sizes[mode]``; ALOHA joint: 14).
         chunk_size: actions predicted per query (k).
         cameras: camera names, in the order images are stacked.
         d_model: transformer width.
@@ -48,8 +48,8 @@ class ACTConfig:
         backbone_weights: optional local ResNet18 weights file.
     """
 
-    state_dim: int = 14
-    action_dim: int = 14
+    state_size: int
+    action_size: int
     chunk_size: int = 100
     cameras: tuple[str, ...] = ("top",)
     d_model: int = 512
@@ -67,8 +67,8 @@ class ACTConfig:
 
     def __post_init__(self) -> None:
         positive = (
-            "state_dim",
-            "action_dim",
+            "state_size",
+            "action_size",
             "chunk_size",
             "d_model",
             "n_heads",
@@ -95,116 +95,13 @@ class ACTConfig:
         self.cameras = tuple(self.cameras)
 
 
-def sinusoid_table(length: int, dim: int) -> torch.Tensor:
-    """Fixed 1-D sine/cosine position table (length, dim), as ACT's CVAE encoder uses."""
-    position = torch.arange(length, dtype=torch.float32)[:, None]
-    frequency = torch.exp(torch.arange(0, dim, 2, dtype=torch.float32) * (-math.log(10000.0) / dim))
-    table = torch.zeros(length, dim)
-    table[:, 0::2] = torch.sin(position * frequency)
-    table[:, 1::2] = torch.cos(position * frequency[: dim // 2])
-    return table
-
-
-def feed_forward(d_model: int, dim_feedforward: int, dropout: float) -> nn.Sequential:
-    """ACT's position-wise FFN: Linear -> ReLU -> Dropout -> Linear."""
-    return nn.Sequential(
-        nn.Linear(d_model, dim_feedforward),
-        nn.ReLU(),
-        nn.Dropout(dropout),
-        nn.Linear(dim_feedforward, d_model),
-    )
-
-
-def make_attention(d_model: int, n_heads: int, dropout: float) -> nn.MultiheadAttention:
-    """A sequence-first ``nn.MultiheadAttention``, to be called through :func:`attend`."""
-    return nn.MultiheadAttention(d_model, n_heads, dropout=dropout)
-
-
-def attend(
-    attention: nn.MultiheadAttention,
-    query: torch.Tensor,
-    key: torch.Tensor,
-    value: torch.Tensor,
-    key_padding_mask: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """Batch-first (B, L, d) attention through a sequence-first module on contiguous inputs.
-
-    ``batch_first=True`` makes the module project transposed views, and torch's CPU bf16 linear on
-    those ran ~200x slower at batch > 1 (250 ms instead of 1 ms at 2 x 300 tokens, d 512).
-    """
-    q = query.transpose(0, 1).contiguous()
-    k = q if key is query else key.transpose(0, 1).contiguous()
-    v = k if value is key else value.transpose(0, 1).contiguous()
-    out = attention(q, k, v, key_padding_mask=key_padding_mask, need_weights=False)[0]
-    return out.transpose(0, 1).contiguous()
-
-
-class EncoderLayer(nn.Module):
-    """Post-norm self-attention + FFN layer; positions are added to queries and keys only."""
-
-    def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float) -> None:
-        super().__init__()
-        self.self_attn = make_attention(d_model, n_heads, dropout)
-        self.ffn = feed_forward(d_model, dim_feedforward, dropout)
-        self.norm1, self.norm2 = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
-        self.dropout1, self.dropout2 = nn.Dropout(dropout), nn.Dropout(dropout)
-
-    def forward(
-        self, x: torch.Tensor, pos: torch.Tensor, key_padding_mask: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        q = k = x + pos
-        attended = attend(self.self_attn, q, k, x, key_padding_mask)
-        x = self.norm1(x + self.dropout1(attended))
-        return self.norm2(x + self.dropout2(self.ffn(x)))
-
-
-class TransformerEncoder(nn.Module):
-    """ACT's encoder: a stack of :class:`EncoderLayer`; ``forward(tokens, pos) -> memory``."""
-
-    def __init__(
-        self, n_layers: int, d_model: int, n_heads: int, dim_feedforward: int, dropout: float
-    ) -> None:
-        super().__init__()
-        self.layers = nn.ModuleList(
-            EncoderLayer(d_model, n_heads, dim_feedforward, dropout) for _ in range(n_layers)
-        )
-
-    def forward(
-        self, tokens: torch.Tensor, pos: torch.Tensor, key_padding_mask: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        for layer in self.layers:
-            tokens = layer(tokens, pos, key_padding_mask)
-        return tokens
-
-
-class DecoderLayer(nn.Module):
-    """Post-norm self-attention over the queries, cross-attention to the memory, FFN."""
-
-    def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float) -> None:
-        super().__init__()
-        self.self_attn = make_attention(d_model, n_heads, dropout)
-        self.cross_attn = make_attention(d_model, n_heads, dropout)
-        self.ffn = feed_forward(d_model, dim_feedforward, dropout)
-        self.norms = nn.ModuleList(nn.LayerNorm(d_model) for _ in range(3))
-        self.dropouts = nn.ModuleList(nn.Dropout(dropout) for _ in range(3))
-
-    def forward(
-        self, x: torch.Tensor, memory: torch.Tensor, query_pos: torch.Tensor, memory_pos: torch.Tensor
-    ) -> torch.Tensor:
-        q = k = x + query_pos
-        x = self.norms[0](x + self.dropouts[0](attend(self.self_attn, q, k, x)))
-        attended = attend(self.cross_attn, x + query_pos, memory + memory_pos, memory)
-        x = self.norms[1](x + self.dropouts[1](attended))
-        return self.norms[2](x + self.dropouts[2](self.ffn(x)))
-
-
 class ACT(nn.Module):
     """The ACT network on normalised inputs.
 
     ``forward(images, qpos, actions=None, is_pad=None)`` takes images (B, n_cameras, 3, H, W)
-    (uint8 or [0, 1] float), normalised qpos (B, state_dim) and, for training, normalised
-    actions (B, k, action_dim) with their padding mask; returns the predicted chunk
-    (B, k, action_dim) and (mu, logvar) of the latent, or ``None`` at inference.
+    (uint8 or [0, 1] float), normalised qpos (B, state_size) and, for training, normalised
+    actions (B, k, action_size) with their padding mask; returns the predicted chunk
+    (B, k, action_size) and (mu, logvar) of the latent, or ``None`` at inference.
     """
 
     def __init__(
@@ -218,8 +115,8 @@ class ACT(nn.Module):
         )
         # CVAE encoder over [CLS, qpos, actions].
         self.vae_cls = nn.Embedding(1, d)
-        self.vae_qpos = nn.Linear(config.state_dim, d)
-        self.vae_action = nn.Linear(config.action_dim, d)
+        self.vae_qpos = nn.Linear(config.state_size, d)
+        self.vae_action = nn.Linear(config.action_size, d)
         self.vae_encoder = TransformerEncoder(
             config.n_vae_encoder_layers, d, config.n_heads, config.dim_feedforward, config.dropout
         )
@@ -227,7 +124,7 @@ class ACT(nn.Module):
         self.register_buffer("vae_pos", sinusoid_table(2 + config.chunk_size, d), persistent=False)
         # Transformer encoder over [latent, qpos] + image tokens, then the decoder.
         self.latent_proj = nn.Linear(config.latent_dim, d)
-        self.qpos_proj = nn.Linear(config.state_dim, d)
+        self.qpos_proj = nn.Linear(config.state_size, d)
         self.proprio_pos = nn.Embedding(2, d)
         self.encoder = encoder or TransformerEncoder(
             config.n_encoder_layers, d, config.n_heads, config.dim_feedforward, config.dropout
@@ -239,7 +136,7 @@ class ACT(nn.Module):
         self.fusion = fusion  # GPA: forward(memory, pos, images) -> memory; None for plain ACT
         self.decoder_norm = nn.LayerNorm(d)
         self.query_pos = nn.Embedding(config.chunk_size, d)
-        self.action_head = nn.Linear(d, config.action_dim)
+        self.action_head = nn.Linear(d, config.action_size)
 
     def encode_latent(
         self, qpos: torch.Tensor, actions: torch.Tensor, is_pad: torch.Tensor

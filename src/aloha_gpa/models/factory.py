@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from aloha_gpa.data.stats import Normalizer
 from aloha_gpa.models.act import ACT, ACTConfig
 from aloha_gpa.models.gpa import FrozenGraspTrunk, GraspAugmentation, GraspPoseDetector, PLoFusion
+from aloha_gpa.models.normalizer import Normalizer
 from aloha_gpa.models.policy import InferenceConfig, Policy
 from aloha_gpa.models.ram import RAMEncoder
 
@@ -28,7 +28,7 @@ class PolicyConfig:
         fusion_layers: self-attention layers of PLoFusion (``gpa_*``).
     """
 
-    act: ACTConfig = field(default_factory=ACTConfig)
+    act: ACTConfig
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     ram_layers: int = 4
     ram_bidirectional: bool = True

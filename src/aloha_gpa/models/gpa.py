@@ -18,32 +18,35 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import nn
 
-from aloha_gpa.data.grasps import POSE_SIZE
-from aloha_gpa.models.act import TransformerEncoder
+from aloha_gpa.geometry import POSE_SIZE
 from aloha_gpa.models.backbones import TRUNK_CHANNELS, ImageNormalize, ResNetTrunk
-
-N_ARMS = 2
+from aloha_gpa.models.transformer import TransformerEncoder
 
 
 class GraspPoseDetector(nn.Module):
-    """Images (B, V, 3, H, W) -> pose (B, 2, 9) and validity logits (B, 2), arms (left, right)."""
+    """Images (B, V, 3, H, W) -> pose (B, arms, 9) and validity logits (B, arms).
 
-    def __init__(self, n_cameras: int = 1, *, hidden: int = 256, frozen_batchnorm: bool = False) -> None:
+    ``n_arms`` is the data's arm count (ALOHA: 2, left then right).
+    """
+
+    def __init__(
+        self, n_cameras: int = 1, *, n_arms: int = 2, hidden: int = 256, frozen_batchnorm: bool = False
+    ) -> None:
         super().__init__()
-        self.n_cameras = n_cameras
+        self.n_cameras, self.n_arms = n_cameras, n_arms
         self.normalize = ImageNormalize()
         self.trunk = ResNetTrunk(frozen_batchnorm=frozen_batchnorm)
         self.head = nn.Sequential(
             nn.Linear(n_cameras * TRUNK_CHANNELS, hidden),
             nn.ReLU(),
-            nn.Linear(hidden, N_ARMS * (POSE_SIZE + 1)),
+            nn.Linear(hidden, n_arms * (POSE_SIZE + 1)),
         )
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         batch = images.shape[0]
         features = self.trunk(self.normalize(images.flatten(0, 1)))  # (B*V, 512, h, w)
         pooled = rearrange(features.mean(dim=(2, 3)), "(b v) c -> b (v c)", b=batch)
-        out = rearrange(self.head(pooled), "b (a k) -> b a k", a=N_ARMS)
+        out = rearrange(self.head(pooled), "b (a k) -> b a k", a=self.n_arms)
         return out[..., :POSE_SIZE], out[..., POSE_SIZE]
 
 

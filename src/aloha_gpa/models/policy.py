@@ -4,14 +4,14 @@ A policy owns its network and its ``Normalizer`` (saved in its state_dict), so i
 observations and returns raw actions:
 
 - ``reset()`` at the start of an episode;
-- ``select_action(obs) -> (B, action_dim)``: from a queue of the first ``n_action_steps`` actions
+- ``select_action(obs) -> (B, action_size)``: from a queue of the first ``n_action_steps`` actions
   of the last chunk, or by temporal ensembling of a fresh chunk every step;
-- ``predict_action_chunk(obs) -> (B, k, action_dim)``;
+- ``predict_action_chunk(obs) -> (B, k, action_size)``;
 - ``forward(batch) -> (loss, metrics)`` on a ``DemoDataset`` batch.
 
-``obs`` / ``batch`` hold ``images`` (B, n_cameras, 3, H, W) uint8 and ``qpos`` (B, 14); a batch
-also ``action`` (B, k, 14) and ``is_pad`` (B, k). With ``bf16=True`` the network runs under
-bf16 autocast (the Mamba scan and the loss stay in fp32).
+``obs`` / ``batch`` hold ``images`` (B, n_cameras, 3, H, W) uint8 and ``qpos`` (B, state_size); a
+batch also ``action`` (B, k, action_size) and ``is_pad`` (B, k) (keys: ``aloha_gpa.batch``). With
+``bf16=True`` the network runs under bf16 autocast (the Mamba scan and the loss stay in fp32).
 """
 
 from __future__ import annotations
@@ -22,9 +22,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa import batch as keys
 from aloha_gpa.models.act import ACT, act_loss
 from aloha_gpa.models.ensembling import TemporalEnsembler
+from aloha_gpa.models.normalizer import Normalizer
 
 
 @dataclass
@@ -34,13 +35,14 @@ class InferenceConfig:
     Attributes:
         n_action_steps: actions executed from each chunk when not ensembling (1 .. chunk size;
             ``None``: the whole chunk, as ACT without ensembling).
-        temporal_ensemble_coeff: ACT's m; when set, a chunk is predicted every step and the
-            overlapping predictions are averaged (``n_action_steps`` is then 1 in effect).
+        temporal_ensemble: ACT's ensembling coefficient m; when set, a chunk is predicted every
+            step and the overlapping predictions are averaged (``n_action_steps`` is then 1 in
+            effect); ``None`` executes chunks from the queue.
         bf16: run the network under bf16 autocast on its device.
     """
 
     n_action_steps: int | None = None
-    temporal_ensemble_coeff: float | None = None
+    temporal_ensemble: float | None = None
     bf16: bool = False
 
 
@@ -57,8 +59,8 @@ class Policy(nn.Module):
             )
         self.name, self.network, self.normalizer, self.inference = name, network, normalizer, inference
         self._ensembler = (
-            TemporalEnsembler(inference.temporal_ensemble_coeff, chunk)
-            if inference.temporal_ensemble_coeff is not None
+            TemporalEnsembler(inference.temporal_ensemble, chunk)
+            if inference.temporal_ensemble is not None
             else None
         )
         self._queue: deque[torch.Tensor] = deque()
@@ -77,16 +79,16 @@ class Policy(nn.Module):
 
     @torch.no_grad()
     def predict_action_chunk(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Raw actions (B, k, action_dim) for the current observation (z = 0)."""
-        qpos = self.normalizer.normalize_qpos(obs["qpos"].float())
+        """Raw actions (B, k, action_size) for the current observation (z = 0)."""
+        qpos = self.normalizer.normalize_qpos(obs[keys.QPOS].float())
         with self._precision():
-            chunk, _ = self.network(obs["images"], qpos)
+            chunk, _ = self.network(obs[keys.IMAGES], qpos)
         self.last_chunk = self.normalizer.unnormalize_action(chunk.float())
         return self.last_chunk
 
     @torch.no_grad()
     def select_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """The action (B, action_dim) to execute now."""
+        """The action (B, action_size) to execute now."""
         if self._ensembler is not None:
             return self._ensembler(self.predict_action_chunk(obs))
         if not self._queue:
@@ -96,10 +98,11 @@ class Policy(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         """Training loss (normalised actions, masked L1 + KL) and its metrics."""
-        qpos = self.normalizer.normalize_qpos(batch["qpos"].float())
-        target = self.normalizer.normalize_action(batch["action"].float())
+        qpos = self.normalizer.normalize_qpos(batch[keys.QPOS].float())
+        target = self.normalizer.normalize_action(batch[keys.ACTION].float())
+        is_pad = batch[keys.IS_PAD]
         with self._precision():
-            predicted, posterior = self.network(batch["images"], qpos, target, batch["is_pad"])
+            predicted, posterior = self.network(batch[keys.IMAGES], qpos, target, is_pad)
         if posterior is not None:
             posterior = (posterior[0].float(), posterior[1].float())
-        return act_loss(predicted.float(), target, batch["is_pad"], posterior, self.network.config.kl_weight)
+        return act_loss(predicted.float(), target, is_pad, posterior, self.network.config.kl_weight)

@@ -20,9 +20,9 @@ import torch
 from einops import rearrange
 from torch import nn
 
-from aloha_gpa.models.act import attend, make_attention
 from aloha_gpa.models.mamba import Mamba
 from aloha_gpa.models.mamba2 import Mamba2
+from aloha_gpa.models.transformer import attend, feed_forward, make_attention
 
 MIXERS = ("mamba", "mamba2")
 """Sequence mixers of the RAM layer: Mamba-1 (``Mamba``) or Mamba-2 (``Mamba2``)."""
@@ -64,12 +64,7 @@ class RAMLayer(nn.Module):
             mixer, d_model, d_state=d_state, d_conv=d_conv, expand=expand, bidirectional=bidirectional
         )
         self.ffn_norm = nn.LayerNorm(d_model)
-        self.ffn = nn.Sequential(
-            nn.Linear(d_model, dim_feedforward),
-            nn.GELU(),
-            nn.Dropout(dropout),
-            nn.Linear(dim_feedforward, d_model),
-        )
+        self.ffn = feed_forward(d_model, dim_feedforward, dropout, activation=nn.GELU)
         self.dropout = nn.Dropout(dropout)
 
     def attend_within_views(self, views: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:

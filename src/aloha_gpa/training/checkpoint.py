@@ -3,7 +3,8 @@
 A checkpoint is a folder:
 
 - ``model.safetensors``: the policy's state_dict (network, frozen grasp trunk, Normalizer);
-- ``config.json``: the :class:`TrainConfig`, the data it was trained on, the step;
+- ``config.json``: the :class:`TrainConfig`, the recording it was trained on (data folder and
+  the :class:`~aloha_gpa.envs.EnvConfig` it was recorded in), the step;
 - ``optimizer.safetensors`` + ``trainer.json`` (resumable checkpoints only): the optimiser's
   tensors and the rest of its state, the schedule, the RNG states, the step and the best
   validation loss.
@@ -14,6 +15,8 @@ A run folder keeps ``checkpoints/step_NNNNNNN``, ``checkpoints/last`` and ``chec
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import os
 import shutil
@@ -25,18 +28,19 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.data.recordings import Recording
+from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.files import write_json
-from aloha_gpa.models import Policy, build_policy
+from aloha_gpa.models import Normalizer, Policy, build_policy
 from aloha_gpa.models.gpa import GraspPoseDetector
-from aloha_gpa.models.policy import InferenceConfig
 from aloha_gpa.training.config import TrainConfig
 
 MODEL_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
 OPTIMIZER_FILE = "optimizer.safetensors"
 TRAINER_FILE = "trainer.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the recording as an EnvConfig; 1 (read too): loose data fields and older setting names."""
 
 
 class CheckpointError(ValueError):
@@ -102,14 +106,40 @@ class TrainerState:
     best_val_loss: float | None
 
 
+def run_metadata(config: TrainConfig, recording: Recording) -> dict[str, Any]:
+    """What a run folder's and a checkpoint's ``config.json`` say about the run."""
+    return {"format_version": FORMAT_VERSION, "train": config.to_dict(), "recording": recording.to_dict()}
+
+
+def upgrade_metadata(meta: dict[str, Any]) -> dict[str, Any]:
+    """Format-1 metadata (loose data fields, ``state_dim`` ...) in today's format; others unchanged."""
+    if meta.get("format_version", 1) >= FORMAT_VERSION:
+        return meta
+    meta = copy.deepcopy(meta)
+    train, data = meta["train"], meta.pop("data")
+    act, inference = train["model"]["act"], train["model"]["inference"]
+    act["state_size"], act["action_size"] = act.pop("state_dim"), act.pop("action_dim")
+    inference["temporal_ensemble"] = inference.pop("temporal_ensemble_coeff")
+    train["loader_workers"] = train.pop("num_workers")
+    env = EnvConfig(
+        data["task"],
+        control_hz=data["control_hz"],
+        cameras=tuple(data["cameras"]),
+        image_size=tuple(data["image_size"]),
+        physics=data["physics"],
+        render=RenderConfig.fast() if data["fast_render"] else RenderConfig(),
+    )
+    recording = Recording(Path(data["folder"]), env, data["episodes"])
+    return {**meta, "format_version": FORMAT_VERSION, "recording": recording.to_dict()}
+
+
 def save_checkpoint(
     folder: Path,
     policy: Policy,
     config: TrainConfig,
-    data_info: dict[str, Any],
+    recording: Recording,
     step: int,
     trainer: TrainerState | None = None,
-    extra: dict[str, Any] | None = None,
 ) -> Path:
     """Write a checkpoint folder atomically: built beside it, then renamed into place."""
     folder = Path(folder)
@@ -118,8 +148,7 @@ def save_checkpoint(
     shutil.rmtree(building, ignore_errors=True)
     building.mkdir()
     write_tensors(building / MODEL_FILE, policy.state_dict())
-    meta = {"format_version": FORMAT_VERSION, "step": step, "train": config.to_dict(), "data": data_info}
-    write_json(building / CONFIG_FILE, {**meta, **(extra or {})})
+    write_json(building / CONFIG_FILE, {**run_metadata(config, recording), "step": step})
     if trainer is not None:
         tensors, rest = optimizer_to_files(trainer.optimizer)
         write_tensors(building / OPTIMIZER_FILE, {**tensors, "__rng__": trainer.rng})
@@ -170,12 +199,25 @@ def resolve_checkpoint(path: str | os.PathLike) -> Path:
     raise CheckpointError(f"{path}: neither a checkpoint ({MODEL_FILE}) nor a run folder (checkpoints/)")
 
 
-def read_checkpoint_config(folder: Path) -> dict[str, Any]:
-    meta = read_json(folder / CONFIG_FILE)
-    for key in ("train", "data", "step"):
+def read_metadata(path: Path, keys: tuple[str, ...] = ("train", "recording")) -> dict[str, Any]:
+    """A run's or checkpoint's ``config.json``, in today's format; ``CheckpointError`` naming it."""
+    meta = read_json(path)
+    try:
+        meta = upgrade_metadata(meta)
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: unreadable format-1 metadata ({error!r})") from None
+    for key in keys:
         if key not in meta:
-            raise CheckpointError(f"{folder / CONFIG_FILE}: missing field {key!r}")
+            raise CheckpointError(f"{path}: missing field {key!r}")
     return meta
+
+
+def read_train_config(path: Path, meta: dict[str, Any]) -> TrainConfig:
+    """The :class:`TrainConfig` of metadata read from ``path``."""
+    try:
+        return TrainConfig.from_dict(meta["train"])
+    except (TypeError, KeyError, ValueError) as error:
+        raise CheckpointError(f"{path}: invalid training configuration ({error})") from None
 
 
 def load_policy(
@@ -189,26 +231,25 @@ def load_policy(
         bf16: override the run's bf16 inference setting.
 
     Returns:
-        (policy, info) where ``info`` holds ``task``, ``control_hz``, ``cameras``, ``image_size``
-        (what the policy was trained on), ``fast_render``, ``physics``, ``policy``, ``step`` and
-        ``checkpoint``.
+        (policy, info) where ``info`` holds ``env`` (the :class:`~aloha_gpa.envs.EnvConfig` the
+        training data was recorded in), ``cameras`` and ``image_size`` (what the policy sees:
+        its cameras, frames resized to this size), ``data`` (the data folder), ``policy``,
+        ``step`` and ``checkpoint``.
     """
     folder = resolve_checkpoint(path)
-    meta = read_checkpoint_config(folder)
-    try:
-        config = TrainConfig.from_dict(meta["train"])
-    except (TypeError, KeyError, ValueError) as error:
-        raise CheckpointError(f"{folder / CONFIG_FILE}: invalid training configuration ({error})") from None
+    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
+    config = read_train_config(folder / CONFIG_FILE, meta)
+    recording = Recording.from_dict(meta["recording"])
     inference = config.model.inference
-    config.model.inference = InferenceConfig(
-        n_action_steps=inference.n_action_steps,
-        temporal_ensemble_coeff=temporal_ensemble,
-        bf16=inference.bf16 if bf16 is None else bf16,
+    config.model.inference = dataclasses.replace(
+        inference, temporal_ensemble=temporal_ensemble, bf16=inference.bf16 if bf16 is None else bf16
     )
+    act = config.model.act
     detector = None
-    if config.policy.startswith("gpa_"):  # its weights come with the policy's state_dict
-        detector = GraspPoseDetector(len(config.model.act.cameras))
-    policy = build_policy(config.policy, config.model, Normalizer(), detector)
+    if config.policy.startswith("gpa_"):  # its trunk's weights come with the policy's state_dict
+        detector = GraspPoseDetector(len(act.cameras))  # (the head, which knows the arms, is dropped)
+    normalizer = Normalizer.identity(act.state_size, act.action_size)
+    policy = build_policy(config.policy, config.model, normalizer, detector)
     state = read_tensors(folder / MODEL_FILE)
     missing, unexpected = policy.load_state_dict(state, strict=False)
     if missing or unexpected:
@@ -217,9 +258,10 @@ def load_policy(
             f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
         )
     info = {
-        **meta["data"],
+        "env": recording.env,
+        "cameras": tuple(act.cameras),
         "image_size": tuple(config.image_size),
-        "cameras": tuple(config.model.act.cameras),
+        "data": str(recording.folder),
         "policy": config.policy,
         "step": meta["step"],
         "checkpoint": str(folder),

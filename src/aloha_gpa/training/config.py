@@ -7,11 +7,11 @@ through JSON (``to_dict`` / ``from_dict``) so a run folder says exactly how it w
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-from aloha_gpa.models import POLICY_NAMES, InferenceConfig, PolicyConfig
-from aloha_gpa.models.act import ACTConfig
+from aloha_gpa.data.recordings import read_recording
+from aloha_gpa.models import POLICY_NAMES, ACTConfig, InferenceConfig, PolicyConfig
 
 PRESETS = ("paper", "cpu", "smoke")
 """``paper``: ACT's hyper-parameters at 480x640, for a GPU. ``cpu``: a smaller model on 120x160
@@ -29,13 +29,13 @@ _MODELS = {
 _TRAINING = {
     "paper": {"steps": 100_000, "batch_size": 8, "lr": 1e-5, "lr_backbone": 1e-5, "schedule": "constant",
               "warmup_steps": 0, "image_size": (480, 640), "bf16": False, "val_every": 2000,
-              "checkpoint_every": 10_000, "log_every": 50, "num_workers": 4, "val_batches": 50},
+              "checkpoint_every": 10_000, "log_every": 50, "loader_workers": 4, "val_batches": 50},
     "cpu": {"steps": 15_000, "batch_size": 8, "lr": 1e-4, "lr_backbone": 1e-4, "schedule": "cosine",
             "warmup_steps": 200, "image_size": (120, 160), "bf16": True, "val_every": 1000,
-            "checkpoint_every": 2500, "log_every": 25, "num_workers": 0, "val_batches": 25},
+            "checkpoint_every": 2500, "log_every": 25, "loader_workers": 0, "val_batches": 25},
     "smoke": {"steps": 20, "batch_size": 2, "lr": 1e-4, "lr_backbone": 1e-4, "schedule": "constant",
               "warmup_steps": 0, "image_size": (60, 80), "bf16": False, "val_every": 10,
-              "checkpoint_every": 10, "log_every": 5, "num_workers": 0, "val_batches": 2},
+              "checkpoint_every": 10, "log_every": 5, "loader_workers": 0, "val_batches": 2},
 }  # fmt: skip
 _GRASP = {
     "paper": {"steps": 20_000, "batch_size": 16, "lr": 1e-4, "image_size": (480, 640), "bf16": False},
@@ -63,8 +63,8 @@ class TrainConfig:
         policy: one of ``act``, ``ram``, ``gpa_act``, ``gpa_ram``.
         data: folder of recorded episodes (with the ``manifest.json`` of ``aloha-gpa generate``).
         out: the run folder (checkpoints, metrics, plots).
-        preset: the preset the other values came from (kept for the record).
         model: the policy's architecture and inference settings.
+        preset: the preset the other values came from (kept for the record).
         steps: optimiser steps in total (a resumed run continues up to this number).
         batch_size: items per step and process.
         lr, lr_backbone: AdamW learning rates of the network and of its ResNet trunk.
@@ -77,15 +77,15 @@ class TrainConfig:
         checkpoint_every, log_every: periods in steps.
         seed: seeds the split, the model, the sampler and dropout.
         bf16: bf16 autocast for the forward pass (the scan and the loss stay fp32).
-        num_workers: DataLoader worker processes.
+        loader_workers: DataLoader worker processes.
         grasp_checkpoint: pretrained detector folder (``gpa_*`` only).
     """
 
     policy: str
     data: str
     out: str
+    model: PolicyConfig
     preset: str = "cpu"
-    model: PolicyConfig = field(default_factory=PolicyConfig)
     steps: int = 15_000
     batch_size: int = 8
     lr: float = 1e-4
@@ -102,7 +102,7 @@ class TrainConfig:
     log_every: int = 25
     seed: int = 0
     bf16: bool = True
-    num_workers: int = 0
+    loader_workers: int = 0
     grasp_checkpoint: str | None = None
 
     def __post_init__(self) -> None:
@@ -113,10 +113,10 @@ class TrainConfig:
             raise ValueError(f"schedule: {self.schedule!r}; allowed: {list(SCHEDULES)}")
         _positive(self, ("steps", "batch_size", "lr", "lr_backbone", "val_every", "val_batches"))
         _positive(self, ("checkpoint_every", "log_every", "grad_clip"))
-        if self.warmup_steps < 0 or self.num_workers < 0 or self.weight_decay < 0:
+        if self.warmup_steps < 0 or self.loader_workers < 0 or self.weight_decay < 0:
             raise ValueError(
-                f"TrainConfig: expected warmup_steps, num_workers, weight_decay >= 0, got "
-                f"{self.warmup_steps}, {self.num_workers}, {self.weight_decay}"
+                f"TrainConfig: expected warmup_steps, loader_workers, weight_decay >= 0, got "
+                f"{self.warmup_steps}, {self.loader_workers}, {self.weight_decay}"
             )
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction: expected a value in (0, 1), got {self.val_fraction}")
@@ -172,10 +172,12 @@ def policy_config_from_dict(values: dict[str, Any]) -> PolicyConfig:
     return PolicyConfig(act=ACTConfig(**act), inference=InferenceConfig(**values.pop("inference")), **values)
 
 
-def preset_model(preset: str, cameras: tuple[str, ...] = ("top",)) -> ACTConfig:
-    """The ACT hyper-parameters of ``preset`` for ``cameras``."""
+def preset_model(preset: str, cameras: tuple[str, ...], state_size: int, action_size: int) -> ACTConfig:
+    """The ACT hyper-parameters of ``preset`` for ``cameras`` and the data's state / action sizes."""
     _check_preset(preset)
-    return ACTConfig(**_MODELS[preset], cameras=tuple(cameras))
+    return ACTConfig(
+        state_size=state_size, action_size=action_size, cameras=tuple(cameras), **_MODELS[preset]
+    )
 
 
 def make_train_config(
@@ -189,11 +191,15 @@ def make_train_config(
     **overrides: Any,
 ) -> TrainConfig:
     """A :class:`TrainConfig` from ``preset`` with ``overrides`` (fields of TrainConfig) and
-    ``model_overrides`` (fields of ACTConfig, or ``ram_*`` / ``fusion_layers`` of PolicyConfig)."""
+    ``model_overrides`` (fields of ACTConfig, or ``ram_*`` / ``fusion_layers`` of PolicyConfig).
+
+    The state and action sizes are those of the environment ``data`` was recorded in."""
+    env = read_recording(data).env
     act_fields = {f.name for f in dataclasses.fields(ACTConfig)}
     act_values = {k: v for k, v in (model_overrides or {}).items() if k in act_fields}
     policy_values = {k: v for k, v in (model_overrides or {}).items() if k not in act_fields}
-    act = dataclasses.replace(preset_model(preset, cameras), **act_values)
+    act = preset_model(preset, cameras, env.state_size, env.action_size)
+    act = dataclasses.replace(act, **act_values)
     training = {**_TRAINING[preset], **{k: v for k, v in overrides.items() if v is not None}}
     model = PolicyConfig(act=act, inference=InferenceConfig(bf16=training["bf16"]), **policy_values)
     return TrainConfig(policy=policy, data=str(data), out=str(out), preset=preset, model=model, **training)

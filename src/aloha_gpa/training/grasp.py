@@ -18,12 +18,13 @@ import torch
 from torch.utils.data import DataLoader, RandomSampler
 from tqdm import tqdm
 
-from aloha_gpa.data.dataset import GraspDataset, split_episodes
+from aloha_gpa import batch as keys
+from aloha_gpa.data import GraspDataset, episode_files, read_recording, split_episodes
+from aloha_gpa.envs.aloha.constants import ARMS
 from aloha_gpa.files import write_json
 from aloha_gpa.models.gpa import GraspPoseDetector, grasp_loss
 from aloha_gpa.training.checkpoint import CheckpointError, read_json, read_tensors, write_tensors
 from aloha_gpa.training.config import GraspConfig
-from aloha_gpa.training.data import episode_files, recording_info
 
 DETECTOR_FILE = "model.safetensors"
 DETECTOR_CONFIG = "config.json"
@@ -40,9 +41,9 @@ def evaluate_detector(
     weights: dict[str, float] = {}
     for batch in DataLoader(dataset, batch_size=batch_size):
         with torch.autocast(device.type, torch.bfloat16, enabled=bf16):
-            pose, logit = detector(batch["images"].to(device))
-        valid = batch["valid"].to(device)
-        _, values = grasp_loss(pose.float(), logit.float(), batch["pose"].to(device), valid)
+            pose, logit = detector(batch[keys.IMAGES].to(device))
+        valid = batch[keys.VALID].to(device)
+        _, values = grasp_loss(pose.float(), logit.float(), batch[keys.POSE].to(device), valid)
         n_valid, n_items = float(valid.sum()), float(valid.numel())
         for key, value in values.items():
             weight = n_items if key == "validity_accuracy" else n_valid
@@ -56,9 +57,9 @@ def pretrain_grasp(
     config: GraspConfig, *, cameras: tuple[str, ...] = ("top",), show_progress: bool = True
 ) -> dict[str, Any]:
     """Train the detector on ``config.data``; returns the saved ``config.json`` contents."""
-    data_info = recording_info(config.data)
+    recording = read_recording(config.data)
     train_files, val_files = split_episodes(
-        episode_files(config.data), val_fraction=config.val_fraction, seed=config.seed
+        episode_files(config.data, minimum=2), val_fraction=config.val_fraction, seed=config.seed
     )
     train_set = GraspDataset(train_files, cameras=cameras, image_size=config.image_size)
     val_set = GraspDataset(val_files, cameras=cameras, image_size=config.image_size)
@@ -68,23 +69,45 @@ def pretrain_grasp(
         )
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     torch.manual_seed(config.seed)
-    detector = GraspPoseDetector(len(cameras)).to(device)
+    detector = GraspPoseDetector(len(cameras), n_arms=train_set.n_arms).to(device)
+    lines = _fit_detector(detector, train_set, config, show_progress)
+    validation = evaluate_detector(detector, val_set, batch_size=config.batch_size, bf16=config.bf16)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_tensors(out / DETECTOR_FILE, detector.state_dict())
+    (out / "metrics.jsonl").write_text("".join(line + "\n" for line in lines))
+    meta = {
+        "grasp": config.to_dict(),
+        "recording": recording.to_dict(),
+        "cameras": list(cameras),
+        "image_size": list(config.image_size),
+        "n_arms": train_set.n_arms,
+        "train_frames": len(train_set),
+        "val_frames": len(val_set),
+        "validation": validation,
+    }
+    write_json(out / DETECTOR_CONFIG, meta)
+    return meta
+
+
+def _fit_detector(
+    detector: GraspPoseDetector, train_set: GraspDataset, config: GraspConfig, show_progress: bool
+) -> list[str]:
+    """``config.steps`` AdamW steps on batches drawn with replacement; returns the metrics lines."""
+    device = next(detector.parameters()).device
     optimizer = torch.optim.AdamW(detector.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sampler = RandomSampler(
         train_set, replacement=True, num_samples=config.steps * config.batch_size,
         generator=torch.Generator().manual_seed(config.seed),
     )  # fmt: skip
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     lines = []
     progress = tqdm(total=config.steps, desc="pretrain grasp", unit="step", disable=not show_progress)
     detector.train()
     for step, batch in enumerate(DataLoader(train_set, batch_size=config.batch_size, sampler=sampler), 1):
         with torch.autocast(device.type, torch.bfloat16, enabled=config.bf16):
-            pose, logit = detector(batch["images"].to(device))
-        loss, values = grasp_loss(
-            pose.float(), logit.float(), batch["pose"].to(device), batch["valid"].to(device)
-        )
+            pose, logit = detector(batch[keys.IMAGES].to(device))
+        target, valid = batch[keys.POSE].to(device), batch[keys.VALID].to(device)
+        loss, values = grasp_loss(pose.float(), logit.float(), target, valid)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -93,20 +116,7 @@ def pretrain_grasp(
         if step % config.log_every == 0 or step == config.steps:
             lines.append(json.dumps({"step": step, **values}))
     progress.close()
-    validation = evaluate_detector(detector, val_set, batch_size=config.batch_size, bf16=config.bf16)
-    write_tensors(out / DETECTOR_FILE, detector.state_dict())
-    (out / "metrics.jsonl").write_text("".join(line + "\n" for line in lines))
-    meta = {
-        "grasp": config.to_dict(),
-        "data": data_info,
-        "cameras": list(cameras),
-        "image_size": list(config.image_size),
-        "train_frames": len(train_set),
-        "val_frames": len(val_set),
-        "validation": validation,
-    }
-    write_json(out / DETECTOR_CONFIG, meta)
-    return meta
+    return lines
 
 
 def load_detector(
@@ -127,7 +137,8 @@ def load_detector(
             f"{folder / DETECTOR_CONFIG}: detector trained on cameras {meta.get('cameras')} at "
             f"{meta.get('image_size')}, the policy uses {list(cameras)} at {list(image_size)}"
         )
-    detector = GraspPoseDetector(len(cameras))
+    # detectors saved before "n_arms" was recorded are ALOHA's (left, right)
+    detector = GraspPoseDetector(len(cameras), n_arms=meta.get("n_arms", len(ARMS)))
     missing, unexpected = detector.load_state_dict(read_tensors(folder / DETECTOR_FILE), strict=False)
     if missing or unexpected:
         raise CheckpointError(

@@ -26,20 +26,28 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Subset
 from tqdm import tqdm
 
-from aloha_gpa.data.dataset import DemoDataset, split_episodes
-from aloha_gpa.data.stats import Normalizer
+from aloha_gpa.data import (
+    DemoDataset,
+    Recording,
+    episode_files,
+    normalization_stats,
+    read_recording,
+    split_episodes,
+)
 from aloha_gpa.files import write_json
-from aloha_gpa.models import Policy, build_policy
+from aloha_gpa.models import Normalizer, Policy, build_policy
 from aloha_gpa.training.checkpoint import (
     CheckpointError,
     TrainerState,
     load_trainer_state,
-    read_json,
+    read_metadata,
     read_tensors,
+    read_train_config,
+    run_metadata,
     save_checkpoint,
 )
 from aloha_gpa.training.config import TrainConfig
-from aloha_gpa.training.data import StepBatchSampler, episode_files, recording_info
+from aloha_gpa.training.data import StepBatchSampler
 from aloha_gpa.training.grasp import load_detector
 from aloha_gpa.training.plots import plot_loss_curves
 
@@ -172,14 +180,23 @@ class _Metrics:
             file.write(json.dumps(record) + "\n")
 
 
-def _data_info(config: TrainConfig, resume: bool) -> dict[str, Any]:
-    """The data's recording info; checks that the run folder fits the request."""
-    run = Path(config.out)
-    if resume:
-        return read_json(check_resumable(run) / RUN_CONFIG)["data"]
-    if (run / "checkpoints").exists():
-        raise ValueError(f"{run}: already holds a training run; pass --resume {run} or choose another --out")
-    return recording_info(config.data)
+@dataclass
+class _Run:
+    """Everything a training run holds while it trains (see :func:`train`)."""
+
+    config: TrainConfig
+    recording: Recording
+    dist: _Distributed
+    folder: Path
+    policy: Policy
+    model: nn.Module  # the policy, or its DDP wrapper
+    optimizer: torch.optim.Optimizer
+    schedule: torch.optim.lr_scheduler.LambdaLR
+    loader: DataLoader
+    val_loader: DataLoader
+    metrics: _Metrics | None
+    step: int = 0
+    best_val: float | None = None
 
 
 def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = True) -> TrainSummary:
@@ -189,37 +206,91 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
     run's own configuration (:func:`load_run_config`), with ``steps`` raised to extend it.
     """
     started = time.perf_counter()
-    data_info = _data_info(config, resume)
-    env = _setup_distributed()
-    run = Path(config.out)
+    run = _set_up(config, resume)
+    first_step, loss = run.step, float("nan")
+    progress = tqdm(
+        total=config.steps,
+        initial=run.step,
+        desc=f"train {config.policy}",
+        unit="step",
+        disable=not (show_progress and run.dist.main),
+    )
+    run.policy.train()
+    loop_started = time.perf_counter()
+    for batch in run.loader:
+        values = _optimizer_step(run, batch)
+        loss = values["loss"]
+        if run.metrics is not None and (run.step % config.log_every == 0 or run.step == config.steps):
+            run.metrics.write({"step": run.step, **values, "time_s": time.perf_counter() - started})
+        if run.step % config.val_every == 0 or run.step == config.steps:
+            _validate(run)
+        if run.dist.main and (run.step % config.checkpoint_every == 0 or run.step == config.steps):
+            _save_progress(run)
+        progress.update(1)
+        best = f"{run.best_val:.3f}" if run.best_val is not None else "-"
+        progress.set_postfix(loss=f"{loss:.3f}", val=best)
+        if run.step >= config.steps:
+            break
+    progress.close()
+    seconds = time.perf_counter() - loop_started
+    if run.dist.world_size > 1:
+        dist.barrier()
+    return TrainSummary(
+        run=run.folder,
+        policy=run.policy,
+        step=run.step,
+        train_loss=loss,
+        best_val_loss=run.best_val,
+        seconds=time.perf_counter() - started,
+        seconds_per_step=seconds / max(1, run.step - first_step),
+    )
+
+
+def _recording(config: TrainConfig, resume: bool) -> Recording:
+    """The data's recording; checks that the run folder fits the request."""
+    folder = Path(config.out)
+    if resume:
+        path = check_resumable(folder) / RUN_CONFIG
+        return Recording.from_dict(read_metadata(path)["recording"])
+    if (folder / "checkpoints").exists():
+        raise ValueError(
+            f"{folder}: already holds a training run; pass --resume {folder} or choose another --out"
+        )
+    return read_recording(config.data)
+
+
+def _datasets(config: TrainConfig, recording: Recording) -> tuple[DemoDataset, DemoDataset, Normalizer]:
+    """Train and validation sets (split by episode, seeded) and the normaliser of the train set."""
     cameras = config.model.act.cameras
-    missing = [c for c in cameras if c not in data_info["cameras"]]
+    missing = [c for c in cameras if c not in recording.env.cameras]
     if missing:
-        raise ValueError(f"cameras: {missing} not recorded in {config.data} (has {data_info['cameras']})")
+        raise ValueError(
+            f"cameras: {missing} not recorded in {config.data} (has {list(recording.env.cameras)})"
+        )
     train_files, val_files = split_episodes(
-        episode_files(config.data), val_fraction=config.val_fraction, seed=config.seed
+        episode_files(config.data, minimum=2), val_fraction=config.val_fraction, seed=config.seed
     )
     chunk = config.model.act.chunk_size
     train_set = DemoDataset(train_files, chunk_size=chunk, cameras=cameras, image_size=config.image_size)
     val_set = DemoDataset(val_files, chunk_size=chunk, cameras=cameras, image_size=config.image_size)
+    return train_set, val_set, Normalizer.from_stats(normalization_stats(train_files))
 
+
+def _set_up(config: TrainConfig, resume: bool) -> _Run:
+    """Data, policy, optimiser and schedule (restored when resuming), loaders and metrics file."""
+    recording = _recording(config, resume)
+    env = _setup_distributed()
+    folder = Path(config.out)
+    train_set, val_set, normalizer = _datasets(config, recording)
     torch.manual_seed(config.seed)
     detector = None
     if config.policy.startswith("gpa_"):
+        cameras = config.model.act.cameras
         detector = load_detector(config.grasp_checkpoint, cameras=cameras, image_size=config.image_size)
-    policy = build_policy(config.policy, config.model, Normalizer.from_episodes(train_files), detector)
-    policy.to(env.device)
+    policy = build_policy(config.policy, config.model, normalizer, detector).to(env.device)
     optimizer = make_optimizer(policy, config)
     schedule = make_schedule(optimizer, config)
-    step, best_val = 0, None
-    if resume:
-        last = run / "checkpoints" / "last"
-        policy.load_state_dict(read_tensors(last / "model.safetensors"))
-        state = load_trainer_state(last)
-        optimizer.load_state_dict(state.optimizer)
-        schedule.load_state_dict(state.scheduler)
-        torch.set_rng_state(state.rng)
-        step, best_val = state.step, state.best_val_loss
+    step, best_val = _restore(folder, policy, optimizer, schedule) if resume else (0, None)
     if step >= config.steps:
         raise ValueError(f"steps: the run is already at step {step}; pass a larger --steps to continue")
     model: nn.Module = policy
@@ -228,94 +299,98 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
         model = DistributedDataParallel(
             policy, device_ids=[env.device.index] if env.device.type == "cuda" else None
         )
-
+    metrics = None
     if env.main:
-        run.mkdir(parents=True, exist_ok=True)
-        write_json(run / RUN_CONFIG, {"train": config.to_dict(), "data": data_info})
-    metrics = _Metrics(run / METRICS, step if resume else None) if env.main else None
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json(folder / RUN_CONFIG, run_metadata(config, recording))
+        metrics = _Metrics(folder / METRICS, step if resume else None)
     sampler = StepBatchSampler(
-        len(train_set),
-        config.batch_size,
-        seed=config.seed,
-        start_step=step,
-        rank=env.rank,
+        len(train_set), config.batch_size, seed=config.seed, start_step=step, rank=env.rank,
         world_size=env.world_size,
-    )
+    )  # fmt: skip
     loader = DataLoader(
         train_set,
         batch_sampler=sampler,
-        num_workers=config.num_workers,
+        num_workers=config.loader_workers,
         generator=torch.Generator().manual_seed(config.seed),
         pin_memory=env.device.type == "cuda",
     )
     val_loader = _validation_batches(val_set, config)
-
-    def checkpoint(name: str, resumable: bool = True) -> None:
-        trainer_state = None
-        if resumable:
-            trainer_state = TrainerState(
-                step, optimizer.state_dict(), schedule.state_dict(), torch.get_rng_state(), best_val
-            )
-        save_checkpoint(run / "checkpoints" / name, policy, config, data_info, step, trainer_state)
-
-    first_step, loss_value = step, float("nan")
-    progress = tqdm(
-        total=config.steps,
-        initial=step,
-        desc=f"train {config.policy}",
-        unit="step",
-        disable=not (show_progress and env.main),
+    return _Run(
+        config,
+        recording,
+        env,
+        folder,
+        policy,
+        model,
+        optimizer,
+        schedule,
+        loader,
+        val_loader,
+        metrics,
+        step,
+        best_val,
     )
-    policy.train()
-    loop_started = time.perf_counter()
-    for batch in loader:
-        loss, values = model(_to(batch, env.device))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = float(nn.utils.clip_grad_norm_(policy.parameters(), config.grad_clip))
-        optimizer.step()
-        schedule.step()
-        step += 1
-        loss_value = values["loss"]
-        progress.update(1)
-        progress.set_postfix(loss=f"{loss_value:.3f}", val=f"{best_val:.3f}" if best_val is not None else "-")
-        if metrics is not None and (step % config.log_every == 0 or step == config.steps):
-            lr = optimizer.param_groups[-1]["lr"]
-            metrics.write(
-                {
-                    "step": step,
-                    **values,
-                    "grad_norm": grad_norm,
-                    "lr": lr,
-                    "time_s": time.perf_counter() - started,
-                }
-            )
-        if step % config.val_every == 0 or step == config.steps:
-            val = validation_loss(policy, val_loader, env.device, config.seed)
-            if metrics is not None:
-                metrics.write({"step": step, "val_loss": val})
-            if env.main and (best_val is None or val < best_val):
-                best_val = val
-                checkpoint("best", resumable=False)
-        if env.main and (step % config.checkpoint_every == 0 or step == config.steps):
-            if step % config.checkpoint_every == 0:
-                checkpoint(f"step_{step:07d}")
-            checkpoint("last")
-            plot_loss_curves({config.policy: run / METRICS}, run / "loss_curve.png")
-        if step >= config.steps:
-            break
-    progress.close()
-    seconds = time.perf_counter() - loop_started
-    if env.world_size > 1:
-        dist.barrier()
-    return TrainSummary(
-        run=run,
-        policy=policy,
-        step=step,
-        train_loss=loss_value,
-        best_val_loss=best_val,
-        seconds=time.perf_counter() - started,
-        seconds_per_step=seconds / max(1, step - first_step),
+
+
+def _restore(
+    folder: Path,
+    policy: Policy,
+    optimizer: torch.optim.Optimizer,
+    schedule: torch.optim.lr_scheduler.LambdaLR,
+) -> tuple[int, float | None]:
+    """Model, optimiser, schedule and torch RNG from ``checkpoints/last``; returns (step, best val)."""
+    last = folder / "checkpoints" / "last"
+    policy.load_state_dict(read_tensors(last / "model.safetensors"))
+    state = load_trainer_state(last)
+    optimizer.load_state_dict(state.optimizer)
+    schedule.load_state_dict(state.scheduler)
+    torch.set_rng_state(state.rng)
+    return state.step, state.best_val_loss
+
+
+def _optimizer_step(run: _Run, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    """One step on ``batch``; returns the loss terms, the gradient norm and the learning rate."""
+    loss, values = run.model(_to(batch, run.dist.device))
+    run.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    grad_norm = float(nn.utils.clip_grad_norm_(run.policy.parameters(), run.config.grad_clip))
+    run.optimizer.step()
+    run.schedule.step()
+    run.step += 1
+    return {**values, "grad_norm": grad_norm, "lr": run.optimizer.param_groups[-1]["lr"]}
+
+
+def _validate(run: _Run) -> None:
+    """Validation loss; a new best is saved as ``checkpoints/best``."""
+    val = validation_loss(run.policy, run.val_loader, run.dist.device, run.config.seed)
+    if run.metrics is not None:
+        run.metrics.write({"step": run.step, "val_loss": val})
+    if run.dist.main and (run.best_val is None or val < run.best_val):
+        run.best_val = val
+        _checkpoint(run, "best", resumable=False)
+
+
+def _save_progress(run: _Run) -> None:
+    """``step_N`` (every ``checkpoint_every`` steps), ``last`` and the loss curve."""
+    if run.step % run.config.checkpoint_every == 0:
+        _checkpoint(run, f"step_{run.step:07d}")
+    _checkpoint(run, "last")
+    plot_loss_curves({run.config.policy: run.folder / METRICS}, run.folder / "loss_curve.png")
+
+
+def _checkpoint(run: _Run, name: str, resumable: bool = True) -> None:
+    trainer_state = None
+    if resumable:
+        trainer_state = TrainerState(
+            run.step,
+            run.optimizer.state_dict(),
+            run.schedule.state_dict(),
+            torch.get_rng_state(),
+            run.best_val,
+        )
+    save_checkpoint(
+        run.folder / "checkpoints" / name, run.policy, run.config, run.recording, run.step, trainer_state
     )
 
 
@@ -330,7 +405,4 @@ def check_resumable(run: str | os.PathLike) -> Path:
 def load_run_config(run: str | os.PathLike) -> TrainConfig:
     """The configuration a run folder was started with."""
     path = check_resumable(run) / RUN_CONFIG
-    try:
-        return TrainConfig.from_dict(read_json(path)["train"])
-    except (TypeError, KeyError, ValueError) as error:
-        raise CheckpointError(f"{path}: invalid training configuration ({error})") from None
+    return read_train_config(path, read_metadata(path))

@@ -11,14 +11,15 @@ import collections
 from dataclasses import dataclass
 
 import numpy as np
-from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from aloha_gpa.constants import MAX_REWARD, STRICT_HOLD_S
+from aloha_gpa import batch as keys
+from aloha_gpa.envs.aloha.constants import MAX_STAGE, STATE_SIZE, STRICT_HOLD_S
 from aloha_gpa.envs.aloha.control import make_controller
-from aloha_gpa.envs.physics import AlohaPhysics
-from aloha_gpa.envs.rendering import CameraRig, RenderConfig
+from aloha_gpa.envs.aloha.physics import AlohaPhysics
+from aloha_gpa.envs.config import EnvConfig
+from aloha_gpa.envs.rendering import CameraRig
 
 Contacts = set[frozenset[str]]
 
@@ -47,7 +48,7 @@ class EpisodeProgress:
     @property
     def success(self) -> bool:
         """ACT's success rule: the episode reached the last reward stage."""
-        return self.max_stage == MAX_REWARD
+        return self.max_stage == MAX_STAGE
 
 
 class AlohaTask(base.Task):
@@ -58,24 +59,11 @@ class AlohaTask(base.Task):
 
     name: str = ""
 
-    def __init__(
-        self,
-        *,
-        mode: str,
-        control_hz: int,
-        cameras: tuple[str, ...],
-        image_size: tuple[int, int],
-        render: RenderConfig,
-        random: int | np.random.RandomState | None = None,
-    ) -> None:
+    def __init__(self, config: EnvConfig, *, random: int | np.random.RandomState | None = None) -> None:
         super().__init__(random=random)
-        self.mode = mode
-        self.control_hz = control_hz
-        self.cameras = cameras
-        self.image_size = image_size
-        self.render_config = render
-        self.controller = make_controller(mode, control_hz)
-        self.strict_hold_steps = round(STRICT_HOLD_S * control_hz)
+        self.config = config
+        self.controller = make_controller(config.mode, config.control_hz)
+        self.strict_hold_steps = round(STRICT_HOLD_S * config.control_hz)
         self.progress = EpisodeProgress()
         self.initial_env_state: np.ndarray | None = None  # the objects' qpos at the last reset
         self._rig: CameraRig | None = None
@@ -92,6 +80,22 @@ class AlohaTask(base.Task):
     @abc.abstractmethod
     def strict_condition(self, contacts: Contacts) -> bool:
         """Whether this step satisfies the task's strict-success condition."""
+
+    @property
+    def mode(self) -> str:
+        return self.config.mode
+
+    @property
+    def control_hz(self) -> int:
+        return self.config.control_hz
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return self.config.cameras
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return self.config.image_size
 
     # --- dm_control Task interface ----------------------------------------------------------
     def initialize_episode(self, physics: AlohaPhysics) -> None:
@@ -129,28 +133,36 @@ class AlohaTask(base.Task):
     def get_reward(self, physics: AlohaPhysics) -> float:
         return float(self.progress.stage)
 
+    def observation_spec(self, physics: AlohaPhysics) -> collections.OrderedDict:
+        """Specs of :meth:`get_observation`, without rendering (images as uint8 arrays)."""
+        vector = {keys.QPOS: STATE_SIZE, keys.QVEL: STATE_SIZE, keys.ENV_STATE: physics.env_state().size}
+        spec = collections.OrderedDict(
+            (name, specs.Array((size,), np.float64, name=name)) for name, size in vector.items()
+        )
+        image_shape = (*self.image_size, 3)
+        spec[keys.IMAGES] = {c: specs.Array(image_shape, np.uint8, name=c) for c in self.cameras}
+        spec.update(
+            (name, specs.Array((size,), np.float64, name=name))
+            for name, size in self.controller.observation_sizes.items()
+        )
+        return spec
+
     def get_observation(self, physics: AlohaPhysics) -> collections.OrderedDict:
         observation = collections.OrderedDict()
-        observation["qpos"] = physics.qpos()
-        observation["qvel"] = physics.qvel()
-        observation["env_state"] = physics.env_state()
-        observation["images"] = self.camera_rig(physics).render(physics.data.ptr)
+        observation[keys.QPOS] = physics.qpos()
+        observation[keys.QVEL] = physics.qvel()
+        observation[keys.ENV_STATE] = physics.env_state()
+        observation[keys.IMAGES] = self.camera_rig(physics).render(physics.data.ptr)
         observation.update(self.controller.observe(physics))
         return observation
 
     def camera_rig(self, physics: AlohaPhysics) -> CameraRig:
         """The rig that renders this task's cameras (created once)."""
         if self._rig is None:
-            self._rig = CameraRig(physics.model.ptr, self.cameras, self.image_size, self.render_config)
+            self._rig = CameraRig(physics.model.ptr, self.cameras, self.image_size, self.config.render)
         return self._rig
 
-
-def make_environment(physics: AlohaPhysics, task: AlohaTask, duration_s: float) -> control.Environment:
-    """Wrap ``task`` in a dm_control Environment stepping at ``task.control_hz``."""
-    return control.Environment(
-        physics,
-        task,
-        time_limit=duration_s,
-        control_timestep=1.0 / task.control_hz,
-        flat_observation=False,
-    )
+    def close(self) -> None:
+        """Release the cameras' GL context."""
+        if self._rig is not None:
+            self._rig.close()

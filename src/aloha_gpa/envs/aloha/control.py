@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import mujoco
 import numpy as np
 
-from aloha_gpa.constants import (
+from aloha_gpa.envs.aloha.constants import (
+    ACTION_SIZES,
     ARM_JOINTS,
     ARMS,
     EE_MAX_ANGULAR_SPEED,
@@ -17,7 +20,7 @@ from aloha_gpa.constants import (
     joint_name,
     unnormalize_gripper_position,
 )
-from aloha_gpa.envs.physics import AlohaPhysics
+from aloha_gpa.envs.aloha.physics import AlohaPhysics
 
 
 class JointController:
@@ -27,8 +30,10 @@ class JointController:
     actuators of the joint scenes do the rest.
     """
 
-    action_size = 2 * (len(ARM_JOINTS) + 1)
+    action_size = ACTION_SIZES["joint"]
     mode = "joint"
+    observation_sizes: ClassVar[dict[str, int]] = {}
+    """Observations beyond the common ones: none."""
 
     def reset(self, physics: AlohaPhysics) -> None:
         """Arms to the start pose, actuators holding it."""
@@ -86,8 +91,14 @@ class MocapController:
     well inside these limits, so they run unchanged); quaternions need not be normalised.
     """
 
-    action_size = 2 * (3 + 4 + 1)
+    action_size = ACTION_SIZES["ee"]
     mode = "ee"
+    observation_sizes: ClassVar[dict[str, int]] = {
+        "mocap_pose_left": 7,
+        "mocap_pose_right": 7,
+        "gripper_ctrl": 4,
+    }
+    """Observations beyond the common ones: mocap targets (xyz + wxyz) and the finger controls."""
 
     def __init__(self, control_hz: int) -> None:
         self.max_distance = EE_MAX_SPEED / control_hz

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from aloha_gpa.constants import INSERTION_RANGES, TABLE_GEOM, finger_geom
 from aloha_gpa.envs.aloha.base import AlohaTask, Contacts, pair
+from aloha_gpa.envs.aloha.constants import INSERTION_RANGES, TABLE_GEOM, finger_geom
 
 PEG_GEOM = "red_peg"
 PIN_GEOM = "pin"

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from aloha_gpa.constants import TABLE_GEOM, TRANSFER_CUBE_RANGES, finger_geom
 from aloha_gpa.envs.aloha.base import AlohaTask, Contacts, pair
+from aloha_gpa.envs.aloha.constants import TABLE_GEOM, TRANSFER_CUBE_RANGES, finger_geom
 
 CUBE_GEOM = "red_box"
 LEFT_FINGER = finger_geom("left", "left")

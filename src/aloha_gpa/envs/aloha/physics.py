@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 
-from aloha_gpa.constants import (
+from aloha_gpa.envs.aloha.constants import (
     ARM_JOINTS,
     ARMS,
     FINGER_JOINTS,
@@ -24,7 +24,7 @@ from aloha_gpa.constants import (
     normalize_gripper_position,
     normalize_gripper_velocity,
 )
-from aloha_gpa.envs.profiles import PhysicsProfile
+from aloha_gpa.envs.aloha.profiles import PhysicsProfile
 
 
 def scene_path(task: str, mode: str) -> str:

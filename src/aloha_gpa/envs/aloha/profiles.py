@@ -18,10 +18,12 @@ checkpoints and evaluations must use the same one.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import mujoco
+from aloha_gpa.envs.aloha.constants import ARMS, gripper_body
 
-from aloha_gpa.constants import ARMS, gripper_body
+if TYPE_CHECKING:
+    import mujoco
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,8 @@ class PhysicsProfile:
 
     def apply(self, model: mujoco.MjModel, *, has_mocap_weld: bool) -> None:
         """Adjust ``model`` in place (a raw ``mujoco.MjModel``)."""
+        import mujoco  # here, so that describing the suite imports no simulator
+
         if self.isotropic_mocap_weld and has_mocap_weld:
             for arm in ARMS:
                 body = model.body(gripper_body(arm)).id
@@ -67,11 +71,4 @@ PROFILES: dict[str, PhysicsProfile] = {
         single_point_mesh_contacts=False,
     ),
 }
-"""Every physics profile by name; ``act2023`` is the default."""
-
-
-def get_profile(name: str) -> PhysicsProfile:
-    """Look a profile up by name; raises ``ValueError`` naming the allowed profiles."""
-    if name not in PROFILES:
-        raise ValueError(f"physics: unknown profile {name!r}; allowed: {list(PROFILES)}")
-    return PROFILES[name]
+"""Every physics profile by name; the first, ``act2023``, is the default."""

@@ -1,8 +1,9 @@
 """Inference speed of the policies: batch-1 latency of ``select_action`` with a fresh chunk per
 call, the matmul/conv FLOPs of one chunk, and this device's measured matmul peak.
 
-Used by ``aloha-gpa fps`` and ``benchmarks/policy_fps.py``. Latency is the median (and p95) over
-``iterations`` calls after two warm-up calls, each call after ``reset()`` so it predicts a chunk.
+Used by ``aloha-gpa fps`` (``cli.speed``) and ``benchmarks/policy_fps.py``. Latency is the median
+(and p95) over ``iterations`` calls after two warm-up calls, each call after ``reset()`` so it
+predicts a chunk.
 """
 
 from __future__ import annotations
@@ -16,13 +17,13 @@ from dataclasses import dataclass
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from aloha_gpa.data.stats import Normalizer
-from aloha_gpa.models import InferenceConfig, Policy, PolicyConfig, build_policy
-from aloha_gpa.models.act import ACTConfig
+from aloha_gpa import batch as keys
+from aloha_gpa.envs.aloha.constants import ACTION_SIZES, STATE_SIZE
+from aloha_gpa.models import ACTConfig, InferenceConfig, Normalizer, Policy, PolicyConfig, build_policy
 from aloha_gpa.models.gpa import GraspPoseDetector
 
 CAMERA_ORDER = ("top", "angle", "left_wrist", "right_wrist")
-"""Cameras used for 1..4-camera measurements, in this order."""
+"""ALOHA cameras used for 1..4-camera measurements, in this order."""
 
 
 @dataclass(frozen=True)
@@ -57,10 +58,10 @@ def time_calls(call, iterations: int, warmup: int = 2) -> Latency:
 def random_observation(
     n_cameras: int, image_size: tuple[int, int], device: torch.device | str = "cpu"
 ) -> dict[str, torch.Tensor]:
-    """A batch-1 observation of random pixels and a zero qpos."""
+    """A batch-1 observation of random pixels and a zero qpos (ALOHA's sizes)."""
     generator = torch.Generator().manual_seed(0)
     images = torch.randint(0, 256, (1, n_cameras, 3, *image_size), dtype=torch.uint8, generator=generator)
-    return {"images": images.to(device), "qpos": torch.zeros(1, 14, device=device)}
+    return {keys.IMAGES: images.to(device), keys.QPOS: torch.zeros(1, STATE_SIZE, device=device)}
 
 
 def benchmark_policy(
@@ -74,14 +75,17 @@ def benchmark_policy(
     device: torch.device | str = "cpu",
     seed: int = 0,
 ) -> Policy:
-    """A randomly initialised policy (paper-size ACT by default) for speed measurements."""
+    """A randomly initialised policy for ALOHA's joint mode (paper-size ACT by default), for speed
+    measurements."""
     if not 1 <= n_cameras <= len(CAMERA_ORDER):
         raise ValueError(f"n_cameras: expected 1..{len(CAMERA_ORDER)}, got {n_cameras}")
     torch.manual_seed(seed)
-    act = dataclasses.replace(act or ACTConfig(), cameras=CAMERA_ORDER[:n_cameras])
+    sizes = {"state_size": STATE_SIZE, "action_size": ACTION_SIZES["joint"]}
+    act = dataclasses.replace(act or ACTConfig(**sizes), cameras=CAMERA_ORDER[:n_cameras])
     config = PolicyConfig(act=act, inference=InferenceConfig(bf16=bf16), ram_mixer=ram_mixer)
     detector = GraspPoseDetector(n_cameras) if name.startswith("gpa_") else None
-    return build_policy(name, config, Normalizer(), detector).to(device).eval()
+    normalizer = Normalizer.identity(act.state_size, act.action_size)
+    return build_policy(name, config, normalizer, detector).to(device).eval()
 
 
 def chunk_latency(policy: Policy, obs: dict[str, torch.Tensor], iterations: int) -> Latency:

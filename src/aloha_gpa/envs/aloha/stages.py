@@ -1,17 +1,8 @@
-"""What each reward stage of a task means, named after the task files' definitions."""
+"""What each reward stage of the ALOHA tasks means (the task files compute them)."""
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
-
-class Stage(NamedTuple):
-    """One reward stage: its number (1..4), a short name and what it requires."""
-
-    number: int
-    name: str
-    description: str
-
+from aloha_gpa.envs.suite import Stage
 
 STAGES: dict[str, tuple[Stage, ...]] = {
     "transfer_cube": (

@@ -5,46 +5,82 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from aloha_gpa.argtypes import image_size
+from aloha_gpa.cli.argtypes import HelpFormatter, image_size
+from aloha_gpa.envs import SUITES
 from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.models.ram import MIXERS
 from aloha_gpa.training.config import PRESETS
+
+PRESET_DEFAULT = "(default: the preset's)"
+DEFAULT_CAMERAS = list(SUITES["aloha"].default_cameras)
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
     """Register ``train`` and ``pretrain-grasp``."""
-    train = commands.add_parser("train", help="train a policy on recorded demonstrations")
-    train.add_argument("--policy", choices=POLICY_NAMES, help="required unless --resume")
+    _add_train(commands)
+    _add_pretrain_grasp(commands)
+
+
+def _add_train(commands: argparse._SubParsersAction) -> None:
+    train = commands.add_parser(
+        "train", help="train a policy on recorded demonstrations", formatter_class=HelpFormatter
+    )
+    train.add_argument("--policy", choices=POLICY_NAMES, help="policy to train (required unless --resume)")
     train.add_argument("--data", type=Path, help="folder of episodes (required unless --resume)")
-    train.add_argument("--preset", choices=PRESETS, default="cpu")
-    train.add_argument("--out", type=Path, help="run folder (default runs/<policy>_<data folder>)")
-    train.add_argument("--resume", type=Path, metavar="RUN", help="continue this run folder")
-    train.add_argument("--steps", type=int, help="total optimiser steps (a resumed run may extend)")
-    train.add_argument("--batch-size", type=int)
-    train.add_argument("--lr", type=float)
-    train.add_argument("--lr-backbone", type=float)
-    train.add_argument("--image-size", type=image_size, help="HxW frames are resized to")
-    train.add_argument("--chunk-size", type=int)
-    train.add_argument("--cameras", nargs="+", default=["top"], metavar="CAMERA")
-    train.add_argument("--seed", type=int)
-    train.add_argument("--workers", type=int, dest="num_workers", help="DataLoader workers")
-    train.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None, help="bf16 autocast")
-    train.add_argument("--ram-mixer", choices=("mamba", "mamba2"), help="the RAM's sequence mixer")
-    train.add_argument("--backbone-weights", help="local ResNet18 weights file (e.g. ImageNet)")
-    train.add_argument("--grasp-checkpoint", type=Path, help="pretrained detector folder (gpa_*)")
+    train.add_argument("--preset", choices=PRESETS, default="cpu", help="model size and training schedule")
+    train.add_argument("--out", type=Path, help="run folder (default: runs/<policy>_<data folder>)")
+    train.add_argument(
+        "--resume", type=Path, metavar="RUN", help="continue this run folder (default: a new run)"
+    )
+    train.add_argument(
+        "--steps", type=int, help=f"total optimiser steps; a resumed run may extend {PRESET_DEFAULT}"
+    )
+    train.add_argument("--batch-size", type=int, help=f"items per step {PRESET_DEFAULT}")
+    train.add_argument("--lr", type=float, help=f"learning rate {PRESET_DEFAULT}")
+    train.add_argument(
+        "--lr-backbone", type=float, help=f"learning rate of the ResNet trunk {PRESET_DEFAULT}"
+    )
+    train.add_argument(
+        "--image-size", type=image_size, metavar="HxW", help=f"frames are resized to this {PRESET_DEFAULT}"
+    )
+    train.add_argument("--chunk-size", type=int, help=f"actions per chunk (ACT's k) {PRESET_DEFAULT}")
+    train.add_argument(
+        "--cameras", nargs="+", default=DEFAULT_CAMERAS, metavar="CAMERA", help="cameras the policy sees"
+    )
+    train.add_argument("--seed", type=int, help="seeds split, model, batch order, dropout (default: 0)")
+    train.add_argument("--loader-workers", type=int, help=f"DataLoader worker processes {PRESET_DEFAULT}")
+    train.add_argument(
+        "--bf16", action=argparse.BooleanOptionalAction, help=f"bf16 autocast {PRESET_DEFAULT}"
+    )
+    train.add_argument("--ram-mixer", choices=MIXERS, help=f"the RAM's sequence mixer (default: {MIXERS[0]})")
+    train.add_argument(
+        "--backbone-weights", help="local ResNet18 weights file, e.g. ImageNet's (default: random init)"
+    )
+    train.add_argument(
+        "--grasp-checkpoint", type=Path, help="pretrained detector folder for gpa_* (default: none)"
+    )
     train.add_argument(
         "--pretrain-grasp", action="store_true", help="gpa_*: pretrain the detector first (into RUN/grasp)"
     )
     train.set_defaults(run=_run_train)
 
-    grasp = commands.add_parser("pretrain-grasp", help="pretrain the GPA grasp-pose detector")
-    grasp.add_argument("--data", type=Path, required=True)
-    grasp.add_argument("--preset", choices=PRESETS, default="cpu")
-    grasp.add_argument("--out", type=Path, help="detector folder (default runs/grasp_<data folder>)")
-    grasp.add_argument("--steps", type=int)
-    grasp.add_argument("--batch-size", type=int)
-    grasp.add_argument("--image-size", type=image_size)
-    grasp.add_argument("--cameras", nargs="+", default=["top"], metavar="CAMERA")
-    grasp.add_argument("--seed", type=int)
+
+def _add_pretrain_grasp(commands: argparse._SubParsersAction) -> None:
+    grasp = commands.add_parser(
+        "pretrain-grasp", help="pretrain the GPA grasp-pose detector", formatter_class=HelpFormatter
+    )
+    grasp.add_argument("--data", type=Path, required=True, help="folder of episodes (required)")
+    grasp.add_argument("--preset", choices=PRESETS, default="cpu", help="image size and schedule")
+    grasp.add_argument("--out", type=Path, help="detector folder (default: runs/grasp_<data folder>)")
+    grasp.add_argument("--steps", type=int, help=f"optimiser steps {PRESET_DEFAULT}")
+    grasp.add_argument("--batch-size", type=int, help=f"items per step {PRESET_DEFAULT}")
+    grasp.add_argument(
+        "--image-size", type=image_size, metavar="HxW", help=f"frames are resized to this {PRESET_DEFAULT}"
+    )
+    grasp.add_argument(
+        "--cameras", nargs="+", default=DEFAULT_CAMERAS, metavar="CAMERA", help="cameras the detector sees"
+    )
+    grasp.add_argument("--seed", type=int, help="seeds the split, the model and the sampler (default: 0)")
     grasp.set_defaults(run=_run_pretrain_grasp)
 
 
@@ -110,7 +146,7 @@ def _run_train(args: argparse.Namespace) -> None:
             lr_backbone=args.lr_backbone,
             image_size=args.image_size,
             seed=args.seed,
-            num_workers=args.num_workers,
+            loader_workers=args.loader_workers,
             bf16=args.bf16,
             grasp_checkpoint=str(args.grasp_checkpoint) if args.grasp_checkpoint else None,
         )

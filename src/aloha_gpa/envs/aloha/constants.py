@@ -1,10 +1,15 @@
-"""Every name and number the ALOHA simulation depends on, spelled once.
+"""Every name and number of the ALOHA suite, spelled once (plain values: no simulator import).
 
 Values follow ACT's ``constants.py`` and the scene files shipped by ``gym_aloha`` so that episodes
 recorded here line up with the original benchmark (DESIGN section 4).
 """
 
 from __future__ import annotations
+
+TASKS = ("transfer_cube", "insertion")
+"""The ALOHA tasks (one Task file each)."""
+MODES = ("joint", "ee")
+"""Control modes: joint-space position targets (the default) or end-effector (mocap) poses."""
 
 ARMS = ("left", "right")
 """Arm order used in every 14-D vector: the left arm comes first."""
@@ -17,6 +22,13 @@ FINGER_JOINTS = ("left_finger", "right_finger")
 
 JOINT_NAMES = tuple(f"{arm}_{joint}" for arm in ARMS for joint in (*ARM_JOINTS, "gripper"))
 """Names of the 14 entries of ``qpos``, ``qvel`` and the joint-space action."""
+
+STATE_SIZE = len(JOINT_NAMES)
+"""Width of ``qpos`` and ``qvel`` (both modes): per arm 6 joints + the normalised gripper."""
+ACTION_SIZES = {"joint": STATE_SIZE, "ee": 2 * (3 + 4 + 1)}
+"""Width of an action per mode: joint targets (14), or per arm mocap xyz + wxyz + gripper (16)."""
+GRIPPER_COLUMNS = {"left": len(ARM_JOINTS), "right": 2 * len(ARM_JOINTS) + 1}
+"""Column of each arm's normalised gripper in a 14-D qpos / joint action."""
 
 START_ARM_POSE = (0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239)
 """Reset pose of one arm: six joint angles then the two finger positions (metres)."""
@@ -35,19 +47,21 @@ MOCAP_START_POSE = {
 PHYSICS_TIMESTEP = 0.002
 """MuJoCo integration step (s) of both scenes."""
 CONTROL_RATES = (50, 100)
-"""Supported control rates (Hz): 10 or 5 physics steps per control step."""
+"""Supported control rates (Hz): 10 or 5 physics steps per control step; 50 is the default."""
 EPISODE_DURATION_S = 8.0
 """Episode length in seconds: 400 steps at 50 Hz, 800 at 100 Hz."""
 STRICT_HOLD_S = 0.2
 """How long (s) the strict-success condition must hold: 10 steps at 50 Hz, 20 at 100 Hz."""
 
 CAMERAS = ("top", "angle", "front_close", "left_pillar", "right_pillar", "left_wrist", "right_wrist")
-"""Every camera in the scenes; ``top`` is the one ACT trains on."""
+"""Every camera in the scenes."""
+DEFAULT_CAMERAS = ("top",)
+"""The camera ACT trains on."""
 DEFAULT_IMAGE_SIZE = (480, 640)
 """(height, width) of ACT's camera images."""
 
-MAX_REWARD = 4
-"""The last reward stage; reaching it is (legacy) success."""
+MAX_STAGE = 4
+"""The last reward stage of both tasks; reaching it is (ACT's) success."""
 
 TABLE_GEOM = "table"
 EE_WORKSPACE_HEIGHT = 0.5

@@ -1,0 +1,132 @@
+"""``aloha-gpa eval``: a trained policy (or the scripted demos) in simulation, per-stage rates."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from aloha_gpa.cli.argtypes import HelpFormatter
+from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig
+
+ALOHA = SUITES["aloha"]
+
+
+def add_commands(commands: argparse._SubParsersAction) -> None:
+    """Register ``eval``."""
+    parser = commands.add_parser(
+        "eval",
+        help="evaluate a trained policy (or the scripted demos) in sim",
+        formatter_class=HelpFormatter,
+    )
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--checkpoint", type=Path, metavar="RUN", help="run or checkpoint folder (required unless --oracle)"
+    )
+    source.add_argument("--oracle", action="store_true", help="replay the scripted demos (needs --task)")
+    parser.add_argument("--task", choices=ALOHA.tasks, help="task of --oracle (default: the checkpoint's)")
+    parser.add_argument("--episodes", type=int, default=50, help="episodes")
+    parser.add_argument(
+        "--hz",
+        type=int,
+        choices=ALOHA.control_rates,
+        help=f"control rate (default: the checkpoint's; {ALOHA.control_rates[0]} for --oracle)",
+    )
+    parser.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
+    parser.add_argument(
+        "--envs",
+        type=int,
+        default=1,
+        dest="num_envs",
+        help="environments stepped in parallel (processes when > 1)",
+    )
+    parser.add_argument(
+        "--temporal-ensemble",
+        type=float,
+        metavar="M",
+        help="ACT's ensembling coefficient, e.g. 0.01 (default: off, the action queue)",
+    )
+    parser.add_argument(
+        "--rerun",
+        type=Path,
+        metavar="OUT.rrd",
+        help="record every step (needs --envs 1; default: no recording)",
+    )
+    parser.add_argument(
+        "--video",
+        type=Path,
+        metavar="DIR",
+        help="one mp4 per episode of the first camera (default: no videos)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="folder of eval_info.json (default: outputs/eval/<run>_<hz>hz)",
+    )
+    parser.add_argument("--fast-render", action="store_true", help="no shadows, no multisampling")
+    parser.set_defaults(run=_run_eval)
+
+
+def _oracle(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str]:
+    from aloha_gpa.evaluation import EvalConfig, ScriptedOracle
+
+    if args.task is None:
+        raise ValueError("--oracle needs --task")
+    if args.temporal_ensemble is not None:
+        raise ValueError("--temporal-ensemble applies to --checkpoint only")
+    env = EnvConfig(
+        args.task,
+        control_hz=args.hz,
+        cameras=ALOHA.default_cameras if args.video or args.rerun else (),  # render only what is written
+        render=RenderConfig.fast() if args.fast_render else RenderConfig(),
+    )
+    config = EvalConfig(env, **settings)
+    return ScriptedOracle(env, config.seeds), config, f"oracle_{env.task}"
+
+
+def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str]:
+    import torch
+
+    from aloha_gpa.evaluation import EvalConfig
+    from aloha_gpa.training.checkpoint import load_policy
+
+    policy, info = load_policy(args.checkpoint, temporal_ensemble=args.temporal_ensemble)
+    env: EnvConfig = info["env"]
+    if args.task is not None and args.task != env.task:
+        raise ValueError(f"--task: the checkpoint was trained on {env.task}, not {args.task}")
+    if args.hz is not None and args.hz != env.control_hz:
+        print(f"note: evaluating at {args.hz} Hz a policy trained on {env.control_hz} Hz data")
+        env = env.replace(control_hz=args.hz)
+    if args.fast_render and not env.render.is_fast:
+        print("note: --fast-render: the training images had shadows and multisampling")
+        env = env.replace(render=RenderConfig.fast())
+    config = EvalConfig.from_training_info(info, env=env.replace(cameras=info["cameras"]), **settings)
+    policy.to("cuda" if torch.cuda.is_available() else "cpu")
+    return policy, config, args.checkpoint.resolve().name
+
+
+def _run_eval(args: argparse.Namespace) -> None:
+    from aloha_gpa.evaluation import evaluate
+
+    settings = {
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "num_envs": args.num_envs,
+        "temporal_ensemble": args.temporal_ensemble,
+    }
+    policy, config, name = (_oracle if args.oracle else _trained)(args, settings)
+    if args.rerun is None:
+        result = evaluate(policy, config, video_dir=args.video)
+    else:
+        from aloha_gpa.viz import RolloutLogger
+
+        with RolloutLogger(args.rerun) as logger:
+            result = evaluate(policy, config, logger=logger, video_dir=args.video)
+    path = result.write(args.out or Path("outputs") / "eval" / f"{name}_{config.env.control_hz}hz")
+    print(result.format_table())
+    print(f"eval_info.json: {path}")
+    if args.rerun is not None:
+        print(f"recording: {args.rerun}")
+    if args.video is not None:
+        print(f"videos: {args.video} (episode_000.mp4 ...)")
