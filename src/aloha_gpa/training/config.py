@@ -172,6 +172,12 @@ def policy_config_from_dict(values: dict[str, Any]) -> PolicyConfig:
     return PolicyConfig(act=ACTConfig(**act), inference=InferenceConfig(**values.pop("inference")), **values)
 
 
+def preset_training(preset: str) -> dict[str, Any]:
+    """The training settings of ``preset`` (steps, batch size, image size, ...), a fresh copy."""
+    _check_preset(preset)
+    return dict(_TRAINING[preset])
+
+
 def preset_model(preset: str, cameras: tuple[str, ...], state_size: int, action_size: int) -> ACTConfig:
     """The ACT hyper-parameters of ``preset`` for ``cameras`` and the data's state / action sizes."""
     _check_preset(preset)

@@ -1,0 +1,533 @@
+"""The paper's ALOHA table, measured: act, ram, gpa_act, gpa_ram per task, rate and seed.
+
+One command records the demos each cell needs (50 per task and rate), pretrains one grasp
+detector per task, rate and image size, trains every run, evaluates each run's ``best`` (lowest
+validation loss) and ``last`` checkpoint with the action queue and, where the plan says so, with
+ACT's temporal ensembling, evaluates learning-curve checkpoints, and writes
+``benchmarks/results/aloha_table.json`` (``rows`` and ``learning_curves``) and ``aloha_table.png``.
+Everything resumes: recordings and training runs continue where they stopped, and a finished
+evaluation (one JSON file per checkpoint, inference mode and episode count) is never redone.
+
+    python benchmarks/aloha_table.py --root RUNS [--plan paper|smoke] [--tasks ...] [--rates ...]
+        [--policies ...] [--seeds ...] [--preset paper] [--jobs 2] [--stage data|...|table]
+
+``--plan paper`` is the matrix of the paper's table (see ``paper_plan``); the filters restrict it.
+``--jobs N`` trains / evaluates N cells side by side, each with ``cores // N`` torch threads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from aloha_gpa.evaluation import wilson_interval
+from aloha_gpa.files import write_json
+from aloha_gpa.training.config import preset_training
+from common import RESULTS_DIR, machine
+
+EVAL_SEED = 1000
+"""Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
+STRIDE = 32
+"""The ResNet trunk's stride: an HxW image gives (H/32)(W/32) tokens per camera."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One training run and how it is evaluated.
+
+    Attributes:
+        task, control_hz, policy, seed: what is trained (``seed``: the training seed).
+        preset: the training preset (``aloha-gpa train --preset``).
+        image_size: the policy's input size; ``None``: the preset's.
+        steps: training steps; ``None``: the preset's full budget.
+        inference: evaluation modes, ``queue`` and/or ``ensemble`` (ACT's m = 0.01).
+        curve_steps: checkpoints (``step_N``) evaluated for the learning curves.
+    """
+
+    task: str
+    control_hz: int
+    policy: str
+    seed: int = 0
+    preset: str = "cpu"
+    image_size: tuple[int, int] | None = None
+    steps: int | None = None
+    inference: tuple[str, ...] = ("queue",)
+    curve_steps: tuple[int, ...] = ()
+
+    @property
+    def name(self) -> str:
+        size = "" if self.image_size is None else f"_{self.image_size[0]}x{self.image_size[1]}"
+        return f"{self.policy}_{self.preset}_seed{self.seed}{size}"
+
+    @property
+    def data_name(self) -> str:
+        return f"{self.task}_{self.control_hz}hz"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A set of cells and how their data is recorded and their evaluations sized."""
+
+    name: str
+    cells: tuple[Cell, ...]
+    demos: int = 50
+    record_size: tuple[int, int] = (240, 320)
+    eval_episodes: int = 200
+    curve_episodes: int = 50
+    ensemble: float = 0.01
+    extra_train_flags: tuple[str, ...] = field(default=())
+
+
+def paper_plan() -> Plan:
+    """The matrix of issue 10: 50 Hz all four policies on both tasks; 100 Hz act and gpa_ram;
+    insertion 50 Hz with three seeds for act and gpa_ram (both inference modes, learning curves
+    at 5k and 10k steps); one insertion 50 Hz pair at 240x320 (80 tokens per camera)."""
+    both = ("queue", "ensemble")
+    cells = []
+    for task in ("transfer_cube", "insertion"):
+        for policy in ("act", "ram", "gpa_act", "gpa_ram"):
+            modes = both if policy in ("act", "gpa_ram") else ("queue",)
+            curve = (5000, 10000) if task == "insertion" and policy in ("act", "gpa_ram") else ()
+            cells.append(Cell(task, 50, policy, inference=modes, curve_steps=curve))
+        for policy in ("act", "gpa_ram"):
+            cells.append(Cell(task, 100, policy, inference=both))
+    for seed in (1, 2):
+        for policy in ("act", "gpa_ram"):
+            cells.append(Cell("insertion", 50, policy, seed=seed, inference=both))
+    for policy in ("act", "gpa_ram"):
+        cells.append(Cell("insertion", 50, policy, image_size=(240, 320), inference=both))
+    return Plan("paper", tuple(cells))
+
+
+def smoke_plan() -> Plan:
+    """Two tiny policies on two tiny demos, two evaluation episodes: the command's plumbing."""
+    cells = tuple(
+        Cell(
+            "transfer_cube",
+            50,
+            policy,
+            preset="smoke",
+            steps=20,
+            inference=("queue", "ensemble"),
+            curve_steps=(10,),
+        )
+        for policy in ("act", "gpa_ram")
+    )
+    return Plan("smoke", cells, demos=2, record_size=(60, 80), eval_episodes=2, curve_episodes=2)
+
+
+PLANS = {"paper": paper_plan, "smoke": smoke_plan}
+
+
+class Layout:
+    """Where every artefact of a plan lives under ``root``."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+
+    def data(self, cell: Cell) -> Path:
+        return self.root / "data" / cell.data_name
+
+    def grasp(self, cell: Cell, image_size: tuple[int, int]) -> Path:
+        return self.root / "grasp" / f"{cell.data_name}_{image_size[0]}x{image_size[1]}"
+
+    def run(self, cell: Cell) -> Path:
+        return self.root / "runs" / cell.data_name / cell.name
+
+    def evaluation(self, cell: Cell, checkpoint: str, inference: str, episodes: int) -> Path:
+        return (
+            self.root / "evals" / cell.data_name / cell.name / f"{checkpoint}_{inference}_{episodes}ep.json"
+        )
+
+
+def run_command(argv: list[str], threads: int, log: Path) -> None:
+    """``python -m aloha_gpa.cli ARGV`` in a subprocess with ``threads`` torch threads, output to ``log``."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    environment = {**os.environ, "OMP_NUM_THREADS": str(threads), "TQDM_MININTERVAL": "30"}
+    with log.open("a") as output:
+        output.write(f"\n$ aloha-gpa {' '.join(argv)}\n")
+        output.flush()
+        result = subprocess.run(
+            [sys.executable, "-m", "aloha_gpa.cli", *argv], env=environment, stdout=output, stderr=output
+        )
+    if result.returncode != 0:
+        raise RuntimeError(f"aloha-gpa {' '.join(argv)} failed (rc {result.returncode}); see {log}")
+
+
+def preset_steps(preset: str) -> int:
+    return int(preset_training(preset)["steps"])
+
+
+def input_size(cell: Cell) -> tuple[int, int]:
+    """The policy's input size (the preset's unless the cell says otherwise)."""
+    return cell.image_size or tuple(preset_training(cell.preset)["image_size"])
+
+
+def record(plan: Plan, layout: Layout, cells: list[Cell], threads: int) -> None:
+    """50 scripted demos per task and rate (fast rendering at the plan's size), resumably."""
+    for data_name in sorted({c.data_name for c in cells}):
+        cell = next(c for c in cells if c.data_name == data_name)
+        folder = layout.data(cell)
+        size = f"{plan.record_size[0]}x{plan.record_size[1]}"
+        argv = [
+            "generate",
+            "--task",
+            cell.task,
+            "--hz",
+            str(cell.control_hz),
+            "--episodes",
+            str(plan.demos),
+            "--image-size",
+            size,
+            "--fast-render",
+            "--workers",
+            str(max(1, threads)),
+            "--out",
+            str(folder),
+        ]
+        if (folder / "manifest.json").is_file() and len(list(folder.glob("episode_*.hdf5"))) >= plan.demos:
+            continue
+        print(f"recording {data_name} ({plan.demos} demos at {size})", flush=True)
+        run_command(argv, 1, layout.root / "logs" / f"generate_{data_name}.log")
+
+
+def pretrain(layout: Layout, cells: list[Cell], threads: int) -> None:
+    """One grasp detector per task, rate and input size, for the gpa_* cells."""
+    done = set()
+    for cell in cells:
+        size = input_size(cell)
+        folder = layout.grasp(cell, size)
+        if not cell.policy.startswith("gpa_") or folder in done:
+            continue
+        done.add(folder)
+        if (folder / "model.safetensors").is_file():
+            continue
+        print(f"pretraining the grasp detector {folder.name}", flush=True)
+        argv = [
+            "pretrain-grasp",
+            "--data",
+            str(layout.data(cell)),
+            "--preset",
+            cell.preset,
+            "--image-size",
+            f"{size[0]}x{size[1]}",
+            "--out",
+            str(folder),
+        ]
+        run_command(argv, threads, layout.root / "logs" / f"grasp_{folder.name}.log")
+
+
+def trained_step(run: Path) -> int:
+    """The step of a run's ``last`` checkpoint (0 when there is none)."""
+    trainer = run / "checkpoints" / "last" / "trainer.json"
+    return json.loads(trainer.read_text())["step"] if trainer.is_file() else 0
+
+
+def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
+    """Train (or resume, or skip) one cell's run."""
+    run, steps = layout.run(cell), cell.steps or preset_steps(cell.preset)
+    log = layout.root / "logs" / f"train_{cell.data_name}_{cell.name}.log"
+    if trained_step(run) >= steps:
+        return
+    if trained_step(run) > 0:
+        print(f"resuming {cell.data_name}/{cell.name} at step {trained_step(run)} of {steps}", flush=True)
+        run_command(["train", "--resume", str(run), "--steps", str(steps)], threads, log)
+        return
+    size = input_size(cell)
+    argv = [
+        "train",
+        "--policy",
+        cell.policy,
+        "--data",
+        str(layout.data(cell)),
+        "--preset",
+        cell.preset,
+        "--steps",
+        str(steps),
+        "--seed",
+        str(cell.seed),
+        "--image-size",
+        f"{size[0]}x{size[1]}",
+        "--out",
+        str(run),
+        *plan.extra_train_flags,
+    ]
+    if cell.policy.startswith("gpa_"):
+        argv += ["--grasp-checkpoint", str(layout.grasp(cell, size))]
+    print(f"training {cell.data_name}/{cell.name} ({steps} steps, {threads} threads)", flush=True)
+    run_command(argv, threads, log)
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One evaluation: a checkpoint of a cell, an inference mode, an episode count."""
+
+    cell: Cell
+    checkpoint: str
+    inference: str
+    episodes: int
+
+
+def eval_jobs(plan: Plan, cells: list[Cell]) -> list[EvalJob]:
+    jobs = []
+    for cell in cells:
+        for checkpoint in ("best", "last"):
+            jobs += [EvalJob(cell, checkpoint, mode, plan.eval_episodes) for mode in cell.inference]
+        jobs += [EvalJob(cell, f"step_{s:07d}", "queue", plan.curve_episodes) for s in cell.curve_steps]
+    return jobs
+
+
+def evaluate_job(plan: Plan, layout: Layout, job: EvalJob, threads: int) -> None:
+    """Evaluate one checkpoint (skipped when its JSON exists) in a subprocess with ``threads``."""
+    out = layout.evaluation(job.cell, job.checkpoint, job.inference, job.episodes)
+    if out.is_file():
+        return
+    checkpoint = layout.run(job.cell) / "checkpoints" / job.checkpoint
+    if not checkpoint.is_dir():
+        raise RuntimeError(f"{checkpoint}: missing; train the cell first")
+    argv = [
+        "eval",
+        "--checkpoint",
+        str(checkpoint),
+        "--episodes",
+        str(job.episodes),
+        "--seed",
+        str(EVAL_SEED),
+        "--out",
+        str(out.with_suffix("")),
+    ]
+    if job.inference == "ensemble":
+        argv += ["--temporal-ensemble", str(plan.ensemble)]
+    print(f"evaluating {job.cell.data_name}/{job.cell.name} {job.checkpoint} {job.inference}", flush=True)
+    started = time.perf_counter()
+    run_command(argv, threads, layout.root / "logs" / f"eval_{job.cell.data_name}_{job.cell.name}.log")
+    info = json.loads((out.with_suffix("") / "eval_info.json").read_text())
+    info["minutes"] = (time.perf_counter() - started) / 60
+    write_json(out, info)
+
+
+def in_parallel(function, items: list, jobs: int) -> None:
+    """``function(item, threads)`` for every item, ``jobs`` at a time, threads shared out."""
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    with ThreadPoolExecutor(jobs) as pool:
+        for future in [pool.submit(function, item, threads) for item in items]:
+            future.result()
+
+
+def paper_fps() -> dict[str, float]:
+    """Paper-size bf16 FPS per policy (1 camera, Mamba-1 RAM) from ``policy_fps.json``."""
+    path = RESULTS_DIR / "policy_fps.json"
+    if not path.is_file():
+        return {}
+    rows = json.loads(path.read_text())["policies"]
+    return {
+        r["policy"]: r["fps"]
+        for r in rows
+        if r["cameras"] == 1 and r["precision"] == "bf16" and r.get("ram_mixer", "mamba") == "mamba"
+    }
+
+
+def rates(summary: dict[str, Any]) -> dict[str, Any]:
+    """Stage counts, rates and 95% Wilson intervals of an ``eval_info.json`` summary."""
+    n = summary["episodes"]
+    stages = {name: s["successes"] for name, s in summary["stages"].items()}
+    intervals = {name: list(wilson_interval(count, n)) for name, count in stages.items()}
+    strict = summary["strict_success"]["successes"]
+    return {
+        "episodes": n,
+        "stages": stages,
+        "rates": {name: count / n for name, count in stages.items()},
+        "ci95": intervals,
+        "success": summary["success"]["successes"],
+        "strict_success": strict,
+        "strict_ci95": list(wilson_interval(strict, n)),
+    }
+
+
+def row(layout: Layout, job: EvalJob, fps: dict[str, float]) -> dict[str, Any]:
+    """One table row: what was trained, how it was evaluated, what it reached."""
+    cell, run = job.cell, layout.run(job.cell)
+    info = json.loads(layout.evaluation(cell, job.checkpoint, job.inference, job.episodes).read_text())
+    checkpoint = json.loads((run / "checkpoints" / job.checkpoint / "config.json").read_text())
+    size = input_size(cell)
+    metrics = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line]
+    return {
+        "policy": cell.policy,
+        "task": cell.task,
+        "control_hz": cell.control_hz,
+        "train_seed": cell.seed,
+        "preset": cell.preset,
+        "inference": job.inference,
+        "checkpoint": job.checkpoint,
+        "steps": checkpoint["step"],
+        "budget_steps": cell.steps or preset_steps(cell.preset),
+        "image_size": list(size),
+        "tokens_per_camera": (size[0] // STRIDE) * (size[1] // STRIDE),
+        "train_minutes": max(r.get("time_s", 0.0) for r in metrics) / 60,
+        "eval_minutes": info.get("minutes"),
+        "paper_size_bf16_fps": fps.get(cell.policy),
+        **rates(info["summary"]),
+    }
+
+
+def table(plan: Plan, layout: Layout, cells: list[Cell]) -> dict[str, Any]:
+    """Every finished evaluation as rows (best / last checkpoints) and learning curves."""
+    fps = paper_fps()
+    rows, curves = [], []
+    for job in eval_jobs(plan, cells):
+        if not layout.evaluation(job.cell, job.checkpoint, job.inference, job.episodes).is_file():
+            continue
+        (curves if job.checkpoint.startswith("step_") else rows).append(row(layout, job, fps))
+    return {
+        "machine": machine(),
+        "plan": plan.name,
+        "eval_seed": EVAL_SEED,
+        "rows": rows,
+        "learning_curves": curves,
+    }
+
+
+def print_table(payload: dict[str, Any], checkpoint: str = "best") -> None:
+    """The paper's layout: per policy and setting, the subtask rates, strict success, FPS."""
+    print(
+        f"\n{'task':<14} {'Hz':>3} {'policy':<8} {'seed':>4} {'tok':>4} {'mode':<8} stages (rate [95% CI])"
+        f"{'':>30} strict   FPS  steps train-min"
+    )
+    for r in payload["rows"]:
+        if r["checkpoint"] != checkpoint:
+            continue
+        cells = "  ".join(
+            f"{name} {r['rates'][name]:.0%} [{lo:.0%},{hi:.0%}]" for name, (lo, hi) in r["ci95"].items()
+        )
+        fps = f"{r['paper_size_bf16_fps']:.1f}" if r["paper_size_bf16_fps"] else "-"
+        setting = f"{r['task']:<14} {r['control_hz']:>3} {r['policy']:<8} {r['train_seed']:>4}"
+        strict = r["strict_success"] / r["episodes"]
+        print(
+            f"{setting} {r['tokens_per_camera']:>4} {r['inference']:<8} {cells}  {strict:.0%} {fps:>5} "
+            f"{r['steps']:>6} {r['train_minutes']:>6.1f}"
+        )
+
+
+def plot(payload: dict[str, Any], out: Path, checkpoint: str = "best") -> Path:
+    """Last-stage success per row with its Wilson interval, grouped by task and rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    rows = [r for r in payload["rows"] if r["checkpoint"] == checkpoint]
+    figure, axis = plt.subplots(figsize=(max(6, 0.5 * len(rows) + 2), 4))
+    for index, r in enumerate(rows):
+        last = list(r["rates"])[-1]
+        rate, (low, high) = r["rates"][last], r["ci95"][last]
+        colour = {"act": "C0", "ram": "C1", "gpa_act": "C2", "gpa_ram": "C3"}[r["policy"]]
+        axis.errorbar(index, rate, yerr=[[rate - low], [high - rate]], fmt="o", color=colour, capsize=3)
+    labels = [
+        f"{r['task'][:6]} {r['control_hz']}Hz\n{r['policy']} s{r['train_seed']} {r['inference'][:3]}"
+        f" {r['tokens_per_camera']}t"
+        for r in rows
+    ]
+    axis.set_xticks(range(len(rows)), labels, rotation=90, fontsize=6)
+    axis.set(
+        ylabel="last-stage success (95% Wilson)",
+        ylim=(-0.02, 1.02),
+        title=f"ALOHA table ({checkpoint} checkpoints)",
+    )
+    axis.grid(alpha=0.3)
+    figure.tight_layout()
+    temporary = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    figure.savefig(temporary, dpi=120)
+    plt.close(figure)
+    os.replace(temporary, out)
+    return out
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``HxW`` -> (H, W)."""
+    height, width = (int(v) for v in text.lower().split("x"))
+    return height, width
+
+
+def select(plan: Plan, args: argparse.Namespace) -> list[Cell]:
+    cells = [
+        c
+        for c in plan.cells
+        if (not args.tasks or c.task in args.tasks)
+        and (not args.rates or c.control_hz in args.rates)
+        and (not args.policies or c.policy in args.policies)
+        and (args.seeds is None or c.seed in args.seeds)
+        and (args.image_size is None or input_size(c) == args.image_size)
+    ]
+    if args.preset:
+        cells = [replace(c, preset=args.preset) for c in cells]
+    return [replace(c, steps=args.steps) if args.steps else c for c in cells]
+
+
+def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, Any]:
+    """Run the command; ``plan`` replaces ``--plan`` (tests)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", type=Path, required=True, help="folder for data, runs and evaluations")
+    parser.add_argument("--plan", choices=PLANS, default="paper", help="the matrix (default: paper)")
+    parser.add_argument("--tasks", nargs="+", help="only these tasks (default: the plan's)")
+    parser.add_argument("--rates", nargs="+", type=int, help="only these rates (default: the plan's)")
+    parser.add_argument("--policies", nargs="+", help="only these policies (default: the plan's)")
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, help="only these training seeds (default: the plan's)"
+    )
+    parser.add_argument("--image-size", type=parse_size, help="only cells at this HxW")
+    parser.add_argument(
+        "--steps", type=int, help="override every cell's budget (probes only; default: the preset's)"
+    )
+    parser.add_argument(
+        "--record-size", type=parse_size, help="HxW of the recorded demos (default: the plan's)"
+    )
+    parser.add_argument(
+        "--preset", help="every cell's training preset, e.g. paper on a GPU (default: the plan's)"
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=1, help="cells trained / evaluated side by side (default: 1)"
+    )
+    parser.add_argument(
+        "--stage",
+        choices=("data", "grasp", "train", "eval", "table"),
+        default="table",
+        help="stop after this stage (default: table, everything)",
+    )
+    parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="where aloha_table.{json,png} go")
+    args = parser.parse_args(argv)
+    plan, layout = plan or PLANS[args.plan](), Layout(args.root)
+    if args.record_size:
+        plan = replace(plan, record_size=args.record_size)
+    cells = select(plan, args)
+    stages = ("data", "grasp", "train", "eval", "table")
+    last = stages.index(args.stage)
+    threads = max(1, (os.cpu_count() or 1) // args.jobs)
+    record(plan, layout, cells, os.cpu_count() or 1)
+    if last >= 1:
+        pretrain(layout, cells, os.cpu_count() or 1)
+    if last >= 2:
+        in_parallel(lambda cell, t: train_cell(plan, layout, cell, t), cells, args.jobs)
+    if last >= 3:
+        in_parallel(lambda job, t: evaluate_job(plan, layout, job, t), eval_jobs(plan, cells), args.jobs)
+    payload = table(plan, layout, cells)
+    if last >= 4:
+        args.results.mkdir(parents=True, exist_ok=True)
+        name = "aloha_table" if plan.name == "paper" else f"aloha_table_{plan.name}"
+        write_json(args.results / f"{name}.json", payload)
+        if payload["rows"]:
+            plot(payload, args.results / f"{name}.png")
+        print_table(payload)
+        print(f"threads per job: {threads}; wrote {args.results / name}.json")
+    return payload
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""``benchmarks/aloha_table.py`` skips what is done and resumes what is not (two tiny policies)."""
+
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import aloha_table
+
+PLAN = aloha_table.Plan(
+    "test",
+    tuple(aloha_table.Cell("transfer_cube", 50, p, preset="smoke", steps=20) for p in ("act", "gpa_ram")),
+    demos=2,
+    record_size=(60, 80),
+    eval_episodes=1,
+)
+
+
+def commands(root: Path) -> list[str]:
+    """Every ``aloha-gpa`` command the table has run under ``root`` (log by log)."""
+    return [
+        line
+        for log in sorted((root / "logs").glob("*.log"))
+        for line in log.read_text().splitlines()
+        if line.startswith("$ aloha-gpa")
+    ]
+
+
+@pytest.mark.slow
+def test_the_table_resumes_and_skips_what_is_done(tmp_path):
+    root, results = tmp_path / "root", tmp_path / "results"
+    argv = ["--root", str(root), "--results", str(results)]
+    # an interrupted matrix: act trained to step 10 of 20, nothing evaluated
+    aloha_table.main([*argv, "--policies", "act", "--steps", "10", "--stage", "train"], plan=PLAN)
+    assert aloha_table.trained_step(root / "runs" / "transfer_cube_50hz" / "act_smoke_seed0") == 10
+
+    payload = aloha_table.main(argv, plan=PLAN)
+    ran = commands(root)
+    assert sum("train --resume" in c for c in ran) == 1  # act resumed, not restarted
+    assert sum(c.startswith("$ aloha-gpa train --policy") for c in ran) == 2  # act (10 steps), gpa_ram
+    assert sum(c.startswith("$ aloha-gpa pretrain-grasp") for c in ran) == 1
+    assert sum(c.startswith("$ aloha-gpa generate") for c in ran) == 1
+    assert len(payload["rows"]) == 4  # 2 policies x (best, last) x queue
+    for row in payload["rows"]:
+        assert row["steps"] <= 20 and row["episodes"] == 1 and row["tokens_per_camera"] == 2
+        assert set(row["stages"]) == {"touch", "lift", "left_touch", "transfer"}
+        assert sum(row["stages"].values()) >= 0 and len(row["ci95"]) == 4
+    assert {(r["policy"], r["checkpoint"]) for r in payload["rows"]} == {
+        (p, c) for p in ("act", "gpa_ram") for c in ("best", "last")
+    }
+    saved = json.loads((results / "aloha_table_test.json").read_text())
+    assert saved["rows"] == payload["rows"] and (results / "aloha_table_test.png").is_file()
+
+    # everything done: a rerun runs no command and gives the same table
+    assert aloha_table.main(argv, plan=PLAN)["rows"] == payload["rows"]
+    assert commands(root) == ran
+
+    # one evaluation lost: only it is redone
+    lost = root / "evals" / "transfer_cube_50hz" / "gpa_ram_smoke_seed0" / "last_queue_1ep.json"
+    lost.unlink()
+    aloha_table.main(argv, plan=PLAN)
+    redone = list((Counter(commands(root)) - Counter(ran)).elements())
+    assert (
+        len(redone) == 1 and redone[0].startswith("$ aloha-gpa eval") and "gpa_ram_smoke_seed0" in redone[0]
+    )
+    assert lost.is_file()
+
+
+def test_the_paper_plan_is_the_issue_matrix():
+    cells = aloha_table.paper_plan().cells
+    key = {(c.task, c.control_hz, c.policy, c.seed, c.image_size) for c in cells}
+    assert len(key) == len(cells)  # no cell twice
+    for task in ("transfer_cube", "insertion"):
+        assert {c.policy for c in cells if (c.task, c.control_hz) == (task, 50)} == {
+            "act",
+            "ram",
+            "gpa_act",
+            "gpa_ram",
+        }
+        assert {c.policy for c in cells if (c.task, c.control_hz) == (task, 100)} == {"act", "gpa_ram"}
+    seeds = {
+        (c.policy, c.seed) for c in cells if (c.task, c.control_hz, c.image_size) == ("insertion", 50, None)
+    }
+    assert {s for p, s in seeds if p in ("act", "gpa_ram")} == {0, 1, 2}
+    for cell in cells:
+        assert cell.steps is None and cell.preset == "cpu"  # the preset's full budget, never less
+        assert ("ensemble" in cell.inference) == (cell.policy in ("act", "gpa_ram"))
+    wide = [c for c in cells if c.image_size == (240, 320)]
+    assert {c.policy for c in wide} == {"act", "gpa_ram"} and {c.task for c in wide} == {"insertion"}
+    assert aloha_table.paper_plan().eval_episodes == 200
