@@ -1,4 +1,4 @@
-"""`make demo` end to end (slow: a few minutes)."""
+"""`make demo` and `make demo-quick` end to end (slow: minutes), on reduced budgets."""
 
 import json
 
@@ -9,8 +9,8 @@ from aloha_gpa.data import schema
 
 
 @pytest.mark.slow
-def test_demo_runs_the_whole_loop(tmp_path, capsys):
-    demo.main(["--out", str(tmp_path), "--demos", "3", "--steps", "5", "--episodes", "1"])
+def test_quick_demo_runs_the_whole_loop(tmp_path, capsys):
+    demo.main(["--quick", "--out", str(tmp_path), "--demos", "3", "--steps", "5", "--episodes", "1"])
     printed = capsys.readouterr().out
     assert "$ aloha-gpa fps" in printed and "done in" in printed
     for policy in ("act", "gpa_ram"):
@@ -21,3 +21,15 @@ def test_demo_runs_the_whole_loop(tmp_path, capsys):
     assert (tmp_path / "gpa_ram_rollouts.rrd").stat().st_size > 0
     recorded = sorted(p.name for p in (tmp_path / "transfer_cube_50hz").glob(schema.EPISODE_GLOB))
     assert recorded == sorted(schema.episode_filename(i) for i in range(3))
+
+
+@pytest.mark.slow
+def test_learning_demo_trains_and_evaluates_act(tmp_path, capsys):
+    """The default demo's path on a reduced budget (its success is measured in the README)."""
+    demo.main(["--out", str(tmp_path), "--demos", "2", "--steps", "5", "--episodes", "1"])
+    printed = capsys.readouterr().out
+    assert "$ aloha-gpa train --policy act" in printed and "--preset cpu" in printed and "done in" in printed
+    info = json.loads((tmp_path / "eval" / "act" / "eval_info.json").read_text())
+    assert len(info["episodes"]) == 1 and info["config"]["image_size"] == [120, 160]
+    run = tmp_path / "runs" / "act" / "checkpoints" / "last"
+    assert json.loads((run / "config.json").read_text())["step"] == 5

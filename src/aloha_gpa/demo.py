@@ -1,15 +1,17 @@
-"""``make demo``: the whole loop on a small embedded default, in a few minutes on two cores.
+"""``make demo``: a policy that learns, in about six minutes on two cores; ``--quick``: the tour.
 
-1. A tour of both tasks: the end-effector scene picks the objects up (ACT's pick, act2023
-   physics), a top-camera frame per task is saved, and the joint env is timed at 480x640.
-2. ``aloha-gpa generate``: a few scripted transfer-cube demos at 60x80 (fast rendering).
-3. ``aloha-gpa pretrain-grasp`` and ``aloha-gpa train`` for ``act`` and ``gpa_ram`` with the
-   ``smoke`` preset (tens of steps: the point is the plumbing, not the success rate).
-4. ``aloha-gpa eval`` of both on a few episodes; the ``gpa_ram`` rollouts go to a rerun recording.
-5. ``aloha-gpa fps``: paper-size ``act`` vs ``gpa_ram`` at 480x640, fp32 and bf16.
+Both start with a tour of the two tasks (the end-effector scene picks the objects up, a
+top-camera frame per task is saved, the joint env is timed at 480x640). Then:
 
-Every step is the CLI command a user would type; the commands are printed as they run. Outputs go
-to ``outputs/demo/`` (the demos are kept and reused; runs and evaluations are redone).
+- default: ``aloha-gpa generate`` 50 transfer-cube demos at 120x160 (fast rendering), ``aloha-gpa
+  train`` ``act`` with the ``cpu`` preset for :data:`LEARNING`'s budget, ``aloha-gpa eval`` on 10
+  episodes (measured: 8/10 transfers, README);
+- ``--quick``: 4 demos at 60x80, ``pretrain-grasp``, ``act`` and ``gpa_ram`` with the ``smoke``
+  preset (the plumbing, not a result), evaluation of both (``gpa_ram`` into a rerun recording) and
+  ``aloha-gpa fps`` of the paper-size models.
+
+Every step is the CLI command a user would type, printed as it runs. Outputs go to
+``outputs/demo/`` (the demos are kept and reused; runs and evaluations are redone).
 """
 
 from __future__ import annotations
@@ -27,6 +29,14 @@ from aloha_gpa import envs
 from aloha_gpa.cli import main as cli
 from aloha_gpa.data import schema
 from aloha_gpa.envs.aloha.motion import MocapDriver
+
+LEARNING = {
+    "demos": 50,
+    "steps": 1000,
+    "episodes": 10,
+    "train_flags": ("--lr", "3e-4", "--lr-backbone", "3e-4"),
+}
+"""The default demo's budget: the smallest measured to reach a clearly non-zero success (README)."""
 
 PICKS = {  # task -> ({arm: env_state slice of the object it picks}, pick depth below its centre)
     "transfer_cube": ({"right": slice(0, 3)}, -0.015),
@@ -76,49 +86,116 @@ def run(*argv: str) -> None:
         raise SystemExit(f"demo: `aloha-gpa {' '.join(argv)}` failed")
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="The generate -> train -> evaluate loop on a small default.")
-    parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="first seed of the demonstrations")
-    parser.add_argument("--demos", type=int, default=4, help="scripted demonstrations to record")
-    parser.add_argument("--steps", type=int, default=30, help="training steps per policy")
-    parser.add_argument("--episodes", type=int, default=3, help="evaluation episodes per policy")
-    args = parser.parse_args(argv)
-    started = time.perf_counter()
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    tour(out, args.seed)
-
+def quick_tour(args: argparse.Namespace, out: Path) -> list[str]:
+    """``--quick``: every stage on a tiny default (smoke preset: the plumbing, not a result)."""
     data, runs, evals = out / "transfer_cube_50hz", out / "runs", out / "eval"
     shutil.rmtree(runs, ignore_errors=True)
     shutil.rmtree(evals, ignore_errors=True)
-    run("generate", "--task", "transfer_cube", "--episodes", str(args.demos), "--image-size", "60x80",
-        "--fast-render", "--seed", str(args.seed), "--out", str(data))  # fmt: skip
+    run(
+        "generate",
+        "--task",
+        "transfer_cube",
+        "--episodes",
+        str(args.demos or 4),
+        "--image-size",
+        "60x80",
+        "--fast-render",
+        "--seed",
+        str(args.seed),
+        "--out",
+        str(data),
+    )
     run("inspect", str(data))
     run("pretrain-grasp", "--data", str(data), "--preset", "smoke", "--out", str(runs / "grasp"))
     for policy in ("act", "gpa_ram"):
         command = ["train", "--policy", policy, "--data", str(data), "--preset", "smoke"]
-        command += ["--steps", str(args.steps), "--out", str(runs / policy)]
+        command += ["--steps", str(args.steps or 30), "--out", str(runs / policy)]
         if policy.startswith("gpa_"):
             command += ["--grasp-checkpoint", str(runs / "grasp")]
         run(*command)
     recording = out / "gpa_ram_rollouts.rrd"
     for policy in ("act", "gpa_ram"):
-        command = ["eval", "--checkpoint", str(runs / policy), "--episodes", str(args.episodes)]
+        command = ["eval", "--checkpoint", str(runs / policy), "--episodes", str(args.episodes or 3)]
         command += ["--out", str(evals / policy)]
         if policy == "gpa_ram":
             command += ["--rerun", str(recording)]
         run(*command)
     run("fps", "--policies", "act", "gpa_ram", "--iterations", "5")
+    return [
+        f"  demonstrations          {data}/episode_*.hdf5 (+ manifest.json)",
+        f"  grasp detector          {runs / 'grasp'}",
+        f"  training runs           {runs}/{{act,gpa_ram}} (checkpoints/, metrics.jsonl, loss_curve.png)",
+        f"  evaluations             {evals}/{{act,gpa_ram}}/eval_info.json",
+        f"  rerun recording         {recording} (open with: rerun {recording})",
+        f"  a demo in the viewer:   aloha-gpa view {data / schema.episode_filename(0)}",
+    ]
 
+
+def learning_demo(args: argparse.Namespace, out: Path) -> list[str]:
+    """The default: ``act`` learns cube transfer from scripted demos and is evaluated."""
+    data, run_folder, evals = out / "transfer_cube_50hz_120x160", out / "runs" / "act", out / "eval" / "act"
+    shutil.rmtree(run_folder, ignore_errors=True)
+    shutil.rmtree(evals, ignore_errors=True)
+    run(
+        "generate",
+        "--task",
+        "transfer_cube",
+        "--episodes",
+        str(args.demos or LEARNING["demos"]),
+        "--image-size",
+        "120x160",
+        "--fast-render",
+        "--workers",
+        "2",
+        "--seed",
+        str(args.seed),
+        "--out",
+        str(data),
+    )
+    steps = str(args.steps or LEARNING["steps"])
+    run(
+        "train",
+        "--policy",
+        "act",
+        "--data",
+        str(data),
+        "--preset",
+        "cpu",
+        "--steps",
+        steps,
+        *LEARNING["train_flags"],
+        "--out",
+        str(run_folder),
+    )
+    episodes = str(args.episodes or LEARNING["episodes"])
+    run("eval", "--checkpoint", str(run_folder), "--episodes", episodes, "--out", str(evals))
+    return [
+        f"  demonstrations          {data}/episode_*.hdf5 (+ manifest.json)",
+        f"  training run            {run_folder} (checkpoints/, metrics.jsonl, loss_curve.png)",
+        f"  evaluation              {evals}/eval_info.json",
+        f"  a demo in the viewer:   aloha-gpa view {data / schema.episode_filename(0)}",
+    ]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="The generate -> train -> evaluate loop on a small default.")
+    parser.add_argument("--out", type=Path, default=Path("outputs/demo"), help="output folder")
+    parser.add_argument("--quick", action="store_true", help="the plumbing tour (smoke preset, ~3 min)")
+    parser.add_argument("--seed", type=int, default=0, help="first seed of the demonstrations")
+    parser.add_argument("--demos", type=int, help="scripted demonstrations to record (default: 50; quick: 4)")
+    parser.add_argument(
+        "--steps", type=int, help="training steps per policy (default: see LEARNING; quick: 30)"
+    )
+    parser.add_argument("--episodes", type=int, help="evaluation episodes per policy (default: 10; quick: 3)")
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    tour(out, args.seed)
+    outputs = (quick_tour if args.quick else learning_demo)(args, out)
     print(f"\ndone in {(time.perf_counter() - started) / 60:.1f} min. Outputs:")
     print(f"  frames of the tour      {out}/<task>_lifted.png")
-    print(f"  demonstrations          {data}/episode_*.hdf5 (+ manifest.json)")
-    print(f"  grasp detector          {runs / 'grasp'}")
-    print(f"  training runs           {runs}/{{act,gpa_ram}} (checkpoints/, metrics.jsonl, loss_curve.png)")
-    print(f"  evaluations             {evals}/{{act,gpa_ram}}/eval_info.json")
-    print(f"  rerun recording         {recording} (open with: rerun {recording})")
-    print(f"  a demo in the viewer:   aloha-gpa view {data / schema.episode_filename(0)}")
+    print("\n".join(outputs))
 
 
 if __name__ == "__main__":
