@@ -86,25 +86,18 @@ def run(*argv: str) -> None:
         raise SystemExit(f"demo: `aloha-gpa {' '.join(argv)}` failed")
 
 
+def record(data: Path, episodes: int, image_size: str, seed: int, workers: int = 1) -> None:
+    """``aloha-gpa generate`` transfer-cube demos with fast rendering (kept and reused if present)."""
+    run("generate", "--task", "transfer_cube", "--episodes", str(episodes), "--image-size", image_size,
+        "--fast-render", "--workers", str(workers), "--seed", str(seed), "--out", str(data))  # fmt: skip
+
+
 def quick_tour(args: argparse.Namespace, out: Path) -> list[str]:
     """``--quick``: every stage on a tiny default (smoke preset: the plumbing, not a result)."""
     data, runs, evals = out / "transfer_cube_50hz", out / "runs", out / "eval"
     shutil.rmtree(runs, ignore_errors=True)
     shutil.rmtree(evals, ignore_errors=True)
-    run(
-        "generate",
-        "--task",
-        "transfer_cube",
-        "--episodes",
-        str(args.demos or 4),
-        "--image-size",
-        "60x80",
-        "--fast-render",
-        "--seed",
-        str(args.seed),
-        "--out",
-        str(data),
-    )
+    record(data, args.demos or 4, "60x80", args.seed)
     run("inspect", str(data))
     run("pretrain-grasp", "--data", str(data), "--preset", "smoke", "--out", str(runs / "grasp"))
     for policy in ("act", "gpa_ram"):
@@ -136,37 +129,16 @@ def learning_demo(args: argparse.Namespace, out: Path) -> list[str]:
     data, run_folder, evals = out / "transfer_cube_50hz_120x160", out / "runs" / "act", out / "eval" / "act"
     shutil.rmtree(run_folder, ignore_errors=True)
     shutil.rmtree(evals, ignore_errors=True)
-    run(
-        "generate",
-        "--task",
-        "transfer_cube",
-        "--episodes",
-        str(args.demos or LEARNING["demos"]),
-        "--image-size",
-        "120x160",
-        "--fast-render",
-        "--workers",
-        "2",
-        "--seed",
-        str(args.seed),
-        "--out",
-        str(data),
-    )
-    steps = str(args.steps or LEARNING["steps"])
-    run(
-        "train",
-        "--policy",
-        "act",
-        "--data",
-        str(data),
-        "--preset",
-        "cpu",
+    record(data, args.demos or LEARNING["demos"], "120x160", args.seed, workers=2)
+    command = ["train", "--policy", "act", "--data", str(data), "--preset", "cpu"]
+    command += [
         "--steps",
-        steps,
+        str(args.steps or LEARNING["steps"]),
         *LEARNING["train_flags"],
         "--out",
         str(run_folder),
-    )
+    ]
+    run(*command)
     episodes = str(args.episodes or LEARNING["episodes"])
     run("eval", "--checkpoint", str(run_folder), "--episodes", episodes, "--out", str(evals))
     return [

@@ -20,9 +20,9 @@ if TYPE_CHECKING:
 register_gym_envs()
 
 
-def make(config: EnvConfig, **options: Any) -> control.Environment:
+def make(config: EnvConfig) -> control.Environment:
     """The dm_control ``Environment`` that ``config`` describes (built by its suite)."""
-    return config.suite.build(config, **options)
+    return config.suite.build(config)
 
 
 def load(

@@ -71,7 +71,10 @@ class SuiteGymEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.config.control_hz}
         camera = render_camera or (self.config.cameras or self.config.suite.default_cameras)[0]
-        self.config.replace(cameras=(camera,))  # checks the camera's name
+        if camera not in self.config.suite.cameras:
+            raise ValueError(
+                f"render_camera: unknown camera {camera!r}; allowed: {list(self.config.suite.cameras)}"
+            )
         self._viewer_rig = CameraRig(
             self._env.physics.model.ptr, (camera,), self.config.image_size, self.config.render
         )

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
     from dm_control.rl import control
@@ -70,10 +70,10 @@ class Suite:
         """The last reward stage of ``task`` (reaching it is success)."""
         return len(self.stages[task])
 
-    def build(self, config: EnvConfig, **options: Any) -> control.Environment:
+    def build(self, config: EnvConfig) -> control.Environment:
         """Make the environment ``config`` describes (imports the suite's simulator modules)."""
         module, function = self.builder.split(":")
-        return getattr(importlib.import_module(module), function)(config, **options)
+        return getattr(importlib.import_module(module), function)(config)
 
 
 SUITE_MODULES = {"aloha": "aloha_gpa.envs.aloha"}

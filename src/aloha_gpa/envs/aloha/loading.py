@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 from dm_control.rl import control
 
 from aloha_gpa.envs.aloha.base import AlohaTask
@@ -17,15 +16,13 @@ TASK_CLASSES: dict[str, type[AlohaTask]] = {task.name: task for task in (Transfe
 """The Task class of every task of :data:`~aloha_gpa.envs.aloha.constants.TASKS`."""
 
 
-def build(config: EnvConfig, *, random: np.random.RandomState | None = None) -> control.Environment:
-    """A dm_control ``Environment`` for ``config`` (already checked against the suite).
-
-    ``random`` replaces the task's RNG (otherwise seeded from ``config.seed``).
-    """
+def build(config: EnvConfig) -> control.Environment:
+    """A dm_control ``Environment`` for ``config`` (already checked against the suite); the task's
+    RNG is seeded from ``config.seed``."""
     physics = AlohaPhysics.load(config.task, config.mode, PROFILES[config.physics])
     if physics.timestep() != PHYSICS_TIMESTEP:
         raise RuntimeError(f"scene timestep {physics.timestep()} s differs from {PHYSICS_TIMESTEP} s")
-    task = TASK_CLASSES[config.task](config, random=config.seed if random is None else random)
+    task = TASK_CLASSES[config.task](config, random=config.seed)
     return control.Environment(
         physics,
         task,
