@@ -15,3 +15,15 @@ def test_readme_usage_example_runs():
     assert namespace["info"]["stage"] == 0
     assert namespace["observation"]["images"]["top"].shape == (240, 320, 3)
     assert namespace["env"].task.image_size == (240, 320)
+
+
+def test_readme_panda_example_runs():
+    """The Panda suite's example: a scripted demo, then its keyframes replayed through gymnasium."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
+    panda = [block for block in blocks if "Panda-MeatOffGrill-v0" in block]
+    assert len(panda) == 1, "README has no Panda example"
+    namespace: dict = {}
+    exec(compile(panda[0], str(README), "exec"), namespace)
+    assert namespace["script"].success
+    assert namespace["info"]["is_success"] and namespace["info"]["description"].startswith("take the steak")
+    assert namespace["observation"]["point_cloud"]["front"].shape == (128, 128, 3)

@@ -59,6 +59,11 @@ class RolloutLogger:
             self._temporary = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}")
             self._recording.save(self._temporary)
 
+    @property
+    def recording(self) -> rr.RecordingStream:
+        """The underlying stream, for logging other layouts (e.g. keyframe episodes) into the same file."""
+        return self._recording
+
     def begin_episode(self, name: str, *, task: str, control_hz: int, seed: int) -> None:
         """Start an episode; its entities go under ``{name}/``."""
         self._name, self._control_hz = name, control_hz

@@ -15,8 +15,8 @@ from aloha_gpa import envs
     ("kwargs", "message"),
     [
         (
-            {"task": "stack_blocks"},
-            r"task: unknown task 'stack_blocks'; allowed: \['transfer_cube', 'insertion'\]",
+            {"task": "fold_laundry"},
+            r"task: unknown task 'fold_laundry'; allowed: \['transfer_cube', 'insertion', 'open_drawer', ",
         ),
         ({"control_hz": 30}, r"control_hz: 30 is not supported; allowed: \[50, 100\]"),
         ({"mode": "torque"}, r"mode: unknown mode 'torque'; allowed: \['joint', 'ee'\]"),

@@ -46,8 +46,8 @@ def test_every_task_has_a_task_class():
 def test_suite_of_an_unknown_task_names_the_known_tasks():
     known = [task for suite in envs.SUITES.values() for task in suite.tasks]
     with pytest.raises(ValueError) as error:
-        envs.suite_of("stack_blocks")
-    assert str(error.value) == f"task: unknown task 'stack_blocks'; allowed: {known}"
+        envs.suite_of("fold_laundry")
+    assert str(error.value) == f"task: unknown task 'fold_laundry'; allowed: {known}"
     assert all(repr(task) in str(error.value) for task in envs.ALL_TASKS)
 
 
@@ -98,6 +98,7 @@ def test_env_config_round_trips_through_dict_and_json():
         "physics": "current",
         "render": {"shadows": False, "reflections": False, "multisampling": True},
         "seed": 12,
+        "variation": None,
     }
     assert EnvConfig.from_dict(values) == config
     assert EnvConfig.from_dict(json.loads(json.dumps(values))) == config
@@ -114,7 +115,7 @@ def test_env_config_from_dict_rejects_unknown_fields():
 @pytest.mark.parametrize(
     ("field", "value"),
     [
-        ("task", "stack_blocks"),
+        ("task", "fold_laundry"),
         ("mode", "torque"),
         ("control_hz", 30),
         ("cameras", ("top", "ceiling")),

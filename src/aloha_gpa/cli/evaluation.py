@@ -10,6 +10,7 @@ from aloha_gpa.cli.argtypes import HelpFormatter
 from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig
 
 ALOHA = SUITES["aloha"]
+PANDA = SUITES["panda"]
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
@@ -24,7 +25,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "--checkpoint", type=Path, metavar="RUN", help="run or checkpoint folder (required unless --oracle)"
     )
     source.add_argument("--oracle", action="store_true", help="replay the scripted demos (needs --task)")
-    parser.add_argument("--task", choices=ALOHA.tasks, help="task of --oracle (default: the checkpoint's)")
+    parser.add_argument(
+        "--task",
+        choices=(*ALOHA.tasks, *PANDA.tasks),
+        help="task of --oracle (default: the checkpoint's); a Panda task replays its demos' keyframes",
+    )
     parser.add_argument("--episodes", type=int, default=50, help="episodes")
     parser.add_argument(
         "--hz",
@@ -106,8 +111,25 @@ def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, A
     return policy, config, args.checkpoint.resolve().name
 
 
+def _keyframe_oracle(args: argparse.Namespace) -> None:
+    from aloha_gpa.evaluation.keyframe_oracle import keyframe_oracle
+
+    flags = {"--hz": args.hz, "--envs": args.num_envs != 1, "--rerun": args.rerun, "--video": args.video}
+    ignored = [flag for flag, value in flags.items() if value]
+    if ignored:
+        raise SystemExit(f"aloha-gpa eval: {', '.join(ignored)} apply to ALOHA tasks only")
+    result = keyframe_oracle(args.task, episodes=args.episodes, seed=args.seed)
+    path = result.write(args.out or Path("outputs") / "eval" / f"oracle_{args.task}")
+    print(result.format_table())
+    print(f"eval_info.json: {path}")
+
+
 def _run_eval(args: argparse.Namespace) -> None:
     from aloha_gpa.evaluation import evaluate
+
+    if args.oracle and args.task in PANDA.tasks:
+        _keyframe_oracle(args)
+        return
 
     settings = {
         "episodes": args.episodes,

@@ -11,7 +11,9 @@ from aloha_gpa.cli.argtypes import HelpFormatter
 def add_commands(commands: argparse._SubParsersAction) -> None:
     """Register ``view``."""
     parser = commands.add_parser(
-        "view", help="show an episode file in the rerun viewer", formatter_class=HelpFormatter
+        "view",
+        help="show an episode file (ALOHA or Panda keyframes) in the rerun viewer",
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("episode", type=Path, metavar="EPISODE.hdf5", help="the episode file")
     parser.add_argument(
@@ -24,7 +26,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 
 
 def _run_view(args: argparse.Namespace) -> None:
-    from aloha_gpa.viz import save_episode_recording, view_episode
+    from aloha_gpa.data.keyframe_episode import is_keyframe_file
+
+    if is_keyframe_file(args.episode):
+        from aloha_gpa.viz_keyframes import save_keyframe_recording as save_episode_recording
+        from aloha_gpa.viz_keyframes import view_keyframe_episode as view_episode
+    else:
+        from aloha_gpa.viz import save_episode_recording, view_episode
 
     if args.save is None:
         view_episode(args.episode)

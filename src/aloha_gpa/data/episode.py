@@ -59,11 +59,11 @@ class EpisodeSummary:
     info: EpisodeInfo | None
 
 
-def _fail(path: Path, key: str, expected: str, found: str) -> EpisodeFormatError:
+def format_error(path: Path, key: str, expected: str, found: str) -> EpisodeFormatError:
     return EpisodeFormatError(f"{path}: {key}: expected {expected}, found {found}")
 
 
-def _open(path: Path) -> h5py.File:
+def open_hdf5(path: Path) -> h5py.File:
     if not path.exists():
         raise EpisodeFormatError(f"{path}: file not found")
     if not h5py.is_hdf5(path):
@@ -74,12 +74,12 @@ def _open(path: Path) -> h5py.File:
         raise EpisodeFormatError(f"{path}: unreadable HDF5 file (truncated or corrupt: {error})") from None
 
 
-def _dataset(file: h5py.File, path: Path, key: str) -> h5py.Dataset:
+def require_dataset(file: h5py.File, path: Path, key: str) -> h5py.Dataset:
     if key not in file:
-        raise _fail(path, key, "a dataset", "nothing (missing key)")
+        raise format_error(path, key, "a dataset", "nothing (missing key)")
     item = file[key]
     if not isinstance(item, h5py.Dataset):
-        raise _fail(path, key, "a dataset", "a group")
+        raise format_error(path, key, "a dataset", "a group")
     return item
 
 
@@ -94,35 +94,37 @@ def _check(path: Path, item: h5py.Dataset, spec: schema.DatasetSpec, key: str, l
     """Check one dataset's dtype, shape and length against ``spec``; returns its length."""
     accepts, dtype_name = DTYPE_CHECKS[spec.dtype]
     if not accepts(item.dtype):
-        raise _fail(path, key, f"{dtype_name} values", str(item.dtype))
+        raise format_error(path, key, f"{dtype_name} values", str(item.dtype))
     fixed = spec.shape[1:]
     if len(item.shape) != len(spec.shape) or any(
         size is not None and size != actual for size, actual in zip(fixed, item.shape[1:], strict=True)
     ):
         wanted = ", ".join(["T", *("*" if size is None else str(size) for size in fixed)])
-        raise _fail(path, key, f"shape ({wanted})", str(item.shape))
+        raise format_error(path, key, f"shape ({wanted})", str(item.shape))
     if length is not None and item.shape[0] != length:
-        raise _fail(path, key, f"episode length {length} (as {schema.ACTION})", f"length {item.shape[0]}")
+        raise format_error(
+            path, key, f"episode length {length} (as {schema.ACTION})", f"length {item.shape[0]}"
+        )
     return item.shape[0]
 
 
 def _validate(file: h5py.File, path: Path) -> tuple[int, tuple[str, ...], tuple[int, int] | None]:
     """Check every dataset's presence, dtype, shape and length; returns (T, cameras, (H, W))."""
     spec = schema.ACTION_SPEC
-    length = _check(path, _dataset(file, path, spec.key), spec, spec.key, None)
+    length = _check(path, require_dataset(file, path, spec.key), spec, spec.key, None)
     for spec in schema.STEP_SPECS:
         if spec.required or spec.key in file:
-            _check(path, _dataset(file, path, spec.key), spec, spec.key, length)
+            _check(path, require_dataset(file, path, spec.key), spec, spec.key, length)
     if schema.IMAGES not in file:
-        raise _fail(path, schema.IMAGES, "a group of camera images", "nothing (missing key)")
+        raise format_error(path, schema.IMAGES, "a group of camera images", "nothing (missing key)")
     cameras = tuple(file[schema.IMAGES])
     size = None
     for camera in cameras:
         key = f"{schema.IMAGES}/{camera}"
-        item = _dataset(file, path, key)
+        item = require_dataset(file, path, key)
         _check(path, item, schema.IMAGE_SPEC, key, length)
         if size is not None and item.shape[1:3] != size:
-            raise _fail(path, key, f"image size {size} (as the other cameras)", str(item.shape[1:3]))
+            raise format_error(path, key, f"image size {size} (as the other cameras)", str(item.shape[1:3]))
         size = item.shape[1:3]
     return length, cameras, size
 
@@ -134,10 +136,10 @@ def _read_info(file: h5py.File, path: Path) -> EpisodeInfo | None:
         return None
     missing = [key for key in schema.OUR_ATTRS if key not in attrs]
     if missing:
-        raise _fail(path, f"attrs[{missing[0]!r}]", "our metadata attribute", "nothing (missing key)")
+        raise format_error(path, f"attrs[{missing[0]!r}]", "our metadata attribute", "nothing (missing key)")
     version = int(attrs[schema.ATTR_SCHEMA_VERSION])
     if version > schema.SCHEMA_VERSION:
-        raise _fail(path, "attrs['schema_version']", f"<= {schema.SCHEMA_VERSION}", str(version))
+        raise format_error(path, "attrs['schema_version']", f"<= {schema.SCHEMA_VERSION}", str(version))
     return EpisodeInfo(
         task=str(attrs[schema.ATTR_TASK]),
         control_hz=int(attrs[schema.ATTR_CONTROL_HZ]),
@@ -157,7 +159,7 @@ def _read_info(file: h5py.File, path: Path) -> EpisodeInfo | None:
 def summarize_episode(path: str | os.PathLike) -> EpisodeSummary:
     """Validate a file's layout and read its metadata, without loading the arrays."""
     path = Path(path)
-    with _open(path) as file:
+    with open_hdf5(path) as file:
         length, cameras, size = _validate(file, path)
         return EpisodeSummary(path, length, cameras, size, _read_info(file, path))
 
@@ -170,12 +172,12 @@ def read_episode(path: str | os.PathLike, *, cameras: tuple[str, ...] | None = N
         cameras: which cameras' images to load; ``None`` loads all, ``()`` none.
     """
     path = Path(path)
-    with _open(path) as file:
+    with open_hdf5(path) as file:
         _, available, _ = _validate(file, path)
         wanted = available if cameras is None else tuple(cameras)
         for camera in wanted:
             if camera not in available:
-                raise _fail(
+                raise format_error(
                     path, f"{schema.IMAGES}/{camera}", "a camera in the file", f"only {list(available)}"
                 )
         try:

@@ -222,13 +222,13 @@ def _init_worker(gl_threads: int) -> None:
 
 
 @dataclass
-class _Runner:
+class WorkerPool:
     """Maps jobs over worker processes (or in this process when there is one worker)."""
 
     workers: int
     pool: multiprocessing.pool.Pool | None = field(default=None, init=False)
 
-    def __enter__(self) -> _Runner:
+    def __enter__(self) -> WorkerPool:
         if self.workers > 1:
             threads = max(1, (os.cpu_count() or 1) // self.workers)
             context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
@@ -247,7 +247,7 @@ class _Runner:
 
 
 def _plan(
-    config: GenerateConfig, runner: _Runner, show: bool
+    config: GenerateConfig, runner: WorkerPool, show: bool
 ) -> tuple[list[ScriptedRollout], dict[int, bool]]:
     """Roll out seeds in order until enough succeed; returns (chosen rollouts, {seed tried: success})."""
     if config.keep_failures:
@@ -297,7 +297,7 @@ def generate(config: GenerateConfig, *, show_progress: bool = True) -> dict:
     for stale in config.out.glob(f"{schema.EPISODE_GLOB}.tmp-*"):  # left by a killed worker
         stale.unlink()
     start = time.perf_counter()
-    with _Runner(config.workers) as runner:
+    with WorkerPool(config.workers) as runner:
         chosen, tried = _plan(config, runner, show_progress)
         planned_s = time.perf_counter() - start
         records: dict[int, RecordedEpisode] = {}

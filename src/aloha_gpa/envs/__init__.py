@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from aloha_gpa.envs.config import EnvConfig, RenderConfig
-from aloha_gpa.envs.registration import GYM_IDS, register_gym_envs
+from aloha_gpa.envs.registration import GYM_IDS, PANDA_GYM_IDS, register_gym_envs
 from aloha_gpa.envs.suite import SUITES, Stage, Suite, suite_of
 
 if TYPE_CHECKING:
@@ -35,13 +35,14 @@ def load(
     physics: str | None = None,
     seed: int | None = None,
     render: RenderConfig | None = None,
+    variation: int | None = None,
 ) -> control.Environment:
     """A dm_control ``Environment`` for ``task``; unset settings take its suite's defaults.
 
     The settings are the fields of :class:`EnvConfig` (ALOHA's defaults: ``mode="joint"``,
     ``control_hz=50``, ``cameras=("top",)``, ``image_size=(480, 640)``, ``physics="act2023"``,
-    the scene's own look). ``env.task.progress`` holds the stage, success and strict success;
-    ``env.physics.profile`` the physics profile.
+    the scene's own look; the Panda suite's: 20 Hz joint control, the four RLBench cameras at
+    128x128). ``env.task.progress`` holds the stage, success and strict success.
     """
     config = EnvConfig(
         task,
@@ -52,6 +53,7 @@ def load(
         physics=physics,
         render=RenderConfig() if render is None else render,
         seed=seed,
+        variation=variation,
     )
     return make(config)
 
@@ -70,6 +72,7 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "ALL_TASKS",
     "GYM_IDS",
+    "PANDA_GYM_IDS",
     "SUITES",
     "EnvConfig",
     "GLUnavailableError",

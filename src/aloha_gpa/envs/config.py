@@ -70,6 +70,14 @@ def _check_cameras(cameras: Any, suite: Suite) -> tuple[str, ...]:
     return cameras
 
 
+def _check_variation(variation: Any, count: int) -> int | None:
+    if variation is None:
+        return None
+    if not _is_integer(variation) or not 0 <= variation < count:
+        raise ValueError(f"variation: expected None or an integer in [0, {count}), got {variation!r}")
+    return int(variation)
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """One environment: which task and how it is simulated, controlled and rendered.
@@ -86,6 +94,8 @@ class EnvConfig:
         physics: physics profile (ALOHA: ``act2023`` or ``current``).
         render: image quality.
         seed: seed of the task's RNG (the object poses); ``None`` draws fresh entropy.
+        variation: the task variation (0 .. its count - 1); ``None``: drawn per episode by the
+            task's RNG where a task has several, 0 otherwise.
     """
 
     task: str
@@ -96,6 +106,7 @@ class EnvConfig:
     physics: str | None = None
     render: RenderConfig = field(default_factory=RenderConfig)
     seed: int | None = None
+    variation: int | None = None
 
     def __post_init__(self) -> None:
         suite = suite_of(self.task)
@@ -119,6 +130,7 @@ class EnvConfig:
         if self.seed is not None and (not _is_integer(self.seed) or self.seed < 0):
             raise ValueError(f"seed: expected None or an integer >= 0, got {self.seed!r}")
         values["seed"] = None if self.seed is None else int(self.seed)
+        values["variation"] = _check_variation(self.variation, suite.variation_count(self.task))
         for name, value in values.items():
             object.__setattr__(self, name, value)
 

@@ -1,26 +1,40 @@
 """gymnasium ids, registered by entry-point string when ``aloha_gpa`` is imported.
 
-Registration imports no scene: gymnasium imports ``gym_env`` (and the suite builds its scene)
-only when ``gymnasium.make`` is called, as gymnasium registers its own environments.
+Registration imports no scene: gymnasium imports the entry point's module (and the suite builds
+its scene) only when ``gymnasium.make`` is called, as gymnasium registers its own environments.
+ALOHA tasks are ``aloha_gpa/<Task>-v0`` (continuous control); Panda tasks are
+``aloha_gpa/Panda-<Task>-v0`` (keyframe actions).
 """
 
 from __future__ import annotations
 
 import gymnasium
 
+from aloha_gpa.envs.panda.constants import TASKS as PANDA_TASKS
+
+
+def camel_case(task: str) -> str:
+    """``open_drawer`` -> ``OpenDrawer``."""
+    return "".join(part.capitalize() for part in task.split("_"))
+
+
 GYM_IDS = {
     "transfer_cube": "aloha_gpa/TransferCube-v0",
     "insertion": "aloha_gpa/Insertion-v0",
 }
-"""gymnasium id per task."""
+"""gymnasium id per ALOHA task (continuous control)."""
+PANDA_GYM_IDS = {task: f"aloha_gpa/Panda-{camel_case(task)}-v0" for task in PANDA_TASKS}
+"""gymnasium id per Panda task (the keyframe environment)."""
+
+_ENTRY_POINTS = (
+    (GYM_IDS, "aloha_gpa.envs.gym_env:SuiteGymEnv"),
+    (PANDA_GYM_IDS, "aloha_gpa.envs.panda.keyframe_env:KeyframeEnv"),
+)
 
 
 def register_gym_envs() -> None:
     """Register every task with gymnasium (idempotent)."""
-    for task, env_id in GYM_IDS.items():
-        if env_id not in gymnasium.registry:
-            gymnasium.register(
-                id=env_id,
-                entry_point="aloha_gpa.envs.gym_env:SuiteGymEnv",
-                kwargs={"task": task},
-            )
+    for ids, entry_point in _ENTRY_POINTS:
+        for task, env_id in ids.items():
+            if env_id not in gymnasium.registry:
+                gymnasium.register(id=env_id, entry_point=entry_point, kwargs={"task": task})

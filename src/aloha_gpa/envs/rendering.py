@@ -76,6 +76,22 @@ class CameraRig:
             images[camera] = self._renderer.render()
         return images
 
+    def render_depth(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
+        """Metric z-depth images {camera: (H, W) float32} of the current state."""
+        if not self.cameras:
+            return {}
+        if self._renderer is None:
+            self._renderer = self._make_renderer()
+        self._renderer.enable_depth_rendering()
+        try:
+            depths = {}
+            for camera in self.cameras:
+                self._renderer.update_scene(data, camera)
+                depths[camera] = self._renderer.render().astype(np.float32)
+        finally:
+            self._renderer.disable_depth_rendering()
+        return depths
+
     def close(self) -> None:
         """Release the GL context (also released when the rig is garbage-collected)."""
         if self._renderer is not None:

@@ -1,6 +1,6 @@
 """What a suite is (``Suite``) and the registry of suites (``SUITES``), loaded lazily.
 
-A suite is one family of environments (ALOHA today; the Panda keyframe suite next) in its own
+A suite is one family of environments (ALOHA's bimanual tasks, the Panda keyframe suite) in its own
 package under ``aloha_gpa.envs``. The package's ``__init__`` defines ``SUITE``, a plain description
 that imports no scene and no simulator; the heavy modules load only when ``Suite.build`` makes an
 environment. Adding a suite means adding its package and one line to :data:`SUITE_MODULES`.
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
@@ -46,6 +46,7 @@ class Suite:
         stages: the reward stages of each task, in order; reaching the last is success.
         builder: ``"module:function"`` that makes a dm_control ``Environment`` from an
             :class:`~aloha_gpa.envs.config.EnvConfig`; its task has ``progress`` and ``close()``.
+        variations: the number of variations of each task that has more than one.
     """
 
     name: str
@@ -61,6 +62,11 @@ class Suite:
     episode_duration_s: float
     stages: Mapping[str, tuple[Stage, ...]]
     builder: str
+    variations: Mapping[str, int] = field(default_factory=dict)
+
+    def variation_count(self, task: str) -> int:
+        """How many variations ``task`` has (1 unless :attr:`variations` says otherwise)."""
+        return self.variations.get(task, 1)
 
     def steps(self, control_hz: int) -> int:
         """Episode length in control steps at ``control_hz``."""
@@ -76,7 +82,7 @@ class Suite:
         return getattr(importlib.import_module(module), function)(config)
 
 
-SUITE_MODULES = {"aloha": "aloha_gpa.envs.aloha"}
+SUITE_MODULES = {"aloha": "aloha_gpa.envs.aloha", "panda": "aloha_gpa.envs.panda"}
 """Suite name -> the package whose ``SUITE`` describes it."""
 
 

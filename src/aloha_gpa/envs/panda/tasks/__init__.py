@@ -1,0 +1,1 @@
+"""The Panda suite's tasks, one file each (a :class:`~aloha_gpa.envs.panda.task.TaskDefinition`)."""

@@ -1,0 +1,121 @@
+"""The keyframe oracle: each scripted demo's keyframe actions replayed in the keyframe environment.
+
+Episode ``i`` takes its seed as recording does (the first of ``seed + i``, ``seed + i + N``, ...
+whose script succeeds) and variation ``i mod count``; the demo's 9-D keyframe actions are then
+stepped through ``aloha_gpa/Panda-<Task>-v0`` reset with the same seed and variation. Success
+of every replay is the proof that the action interface can solve the task.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from aloha_gpa.evaluation.stats import wilson_interval
+from aloha_gpa.files import write_json
+
+INFO_FILE = "eval_info.json"
+MAX_TRIES = 10
+
+
+@dataclass(frozen=True)
+class ReplayRecord:
+    """One replayed demo: its seed and variation, the outcome, the keyframes stepped, any failure."""
+
+    index: int
+    seed: int
+    variation: int
+    success: bool
+    keyframes: int
+    failure: str
+    seconds: float
+
+
+@dataclass
+class KeyframeOracleResult:
+    """All replays of one task."""
+
+    task: str
+    first_seed: int
+    records: list[ReplayRecord] = field(default_factory=list)
+    script_failures: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        successes, n = sum(r.success for r in self.records), len(self.records)
+        low, high = wilson_interval(successes, n)
+        return {"successes": successes, "episodes": n, "rate": successes / n, "ci95": [low, high]}
+
+    def write(self, folder: Path) -> Path:
+        """``folder/eval_info.json``: the summary and every record."""
+        payload = {
+            "task": self.task,
+            "policy": "keyframe_oracle",
+            "first_seed": self.first_seed,
+            "script_failures": self.script_failures,
+            "summary": self.summary(),
+            "episodes": [asdict(r) for r in self.records],
+        }
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        return write_json(Path(folder) / INFO_FILE, payload)
+
+    def format_table(self) -> str:
+        summary = self.summary()
+        low, high = summary["ci95"]
+        failures = [
+            f"  seed {r.seed} (variation {r.variation}): {r.failure}" for r in self.records if r.failure
+        ]
+        lines = [
+            f"keyframe oracle on {self.task}: {summary['successes']}/{summary['episodes']} replays succeed "
+            f"({summary['rate']:.0%}, 95% CI {low:.0%}-{high:.0%}); "
+            f"{self.script_failures} failed script seeds skipped",
+            *failures,
+        ]
+        return "\n".join(lines)
+
+
+def keyframe_oracle(
+    task: str, episodes: int = 25, seed: int = 1000, show_progress: bool = True
+) -> KeyframeOracleResult:
+    """Replay ``episodes`` scripted demos of ``task`` through the keyframe environment."""
+    from aloha_gpa import envs
+    from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
+    from aloha_gpa.envs.panda.scripted import run_script
+
+    if episodes < 1:
+        raise ValueError(f"episodes: expected >= 1, got {episodes}")
+    script_env = envs.load(task, cameras=())
+    replay_env = KeyframeEnv(task, cameras=())
+    count = envs.suite_of(task).variation_count(task)
+    result = KeyframeOracleResult(task, seed)
+    for index in tqdm(range(episodes), desc=f"oracle {task}", unit="episode", disable=not show_progress):
+        variation = index % count
+        for episode_seed in (seed + index + k * episodes for k in range(MAX_TRIES)):
+            script = run_script(script_env, episode_seed, variation=variation)
+            if script.success:
+                break
+            result.script_failures += 1
+        else:
+            raise RuntimeError(f"{task} variation {variation}: no successful script in {MAX_TRIES} seeds")
+        start = time.perf_counter()
+        _, info = replay_env.reset(seed=episode_seed, options={"variation": variation})
+        for action in script.keyframe_actions:
+            _, _, terminated, truncated, info = replay_env.step(action)
+            if terminated or truncated:
+                break
+        result.records.append(
+            ReplayRecord(
+                index,
+                episode_seed,
+                variation,
+                bool(info["is_success"]),
+                info["keyframe"],
+                info["failure"],
+                time.perf_counter() - start,
+            )
+        )
+    replay_env.close()
+    return result
