@@ -5,11 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aloha_gpa.data.keyframes import discover_keyframes
-from aloha_gpa.envs import load
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.objects import place_free_body
-from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.task import COLORS
 from aloha_gpa.envs.panda.tasks.insert_peg import (
     BASE_TOP,
@@ -24,75 +21,37 @@ from aloha_gpa.envs.panda.tasks.insert_peg import (
 TASK = "insert_onto_square_peg"
 
 
-@pytest.fixture(scope="module")
-def env():
-    return load(TASK, cameras=())
-
-
-def _reset(env, seed: int, variation: int | None):
-    env.task.random.seed(seed)
-    env.task.config = env.task.config.replace(variation=variation)
-    env.reset()
-    return env.task.definition, env.physics
-
-
-def _scene(env) -> np.ndarray:
-    physics = env.physics
-    return np.concatenate([physics.data.qpos, physics.data.xpos.ravel(), physics.model.ptr.geom_rgba.ravel()])
-
-
-def _record(env, seed: int, variation: int):
-    velocities, gripper = [], []
-
-    def keep(time_step) -> None:
-        velocities.append(time_step.observation["joint_velocities"])
-        gripper.append(time_step.observation["gripper_open"][0])
-
-    result = run_script(env, seed, variation=variation, on_step=keep, on_reset=keep)
-    return result, np.array(velocities), np.array(gripper)
-
-
 def _put_ring(physics, xy: np.ndarray, height: float) -> None:
     """The ring at rest with its bottom ``height`` above the base's top, centred on ``xy``."""
     place_free_body(physics, "ring", np.array([*xy, BASE_TOP + height + RING_HALF_HEIGHT]))
     physics.forward()
 
 
-def test_same_seed_same_scene_and_demo(env) -> None:
+def test_same_seed_same_scene_and_demo(env, panda) -> None:
     """A seed fixes the variation, the target peg, the scene and the whole demo; another seed does not."""
-    _reset(env, 5, None)
-    scene, variation, target = _scene(env), env.task.variation, env.task.definition.target
-    _reset(env, 5, None)
-    assert np.array_equal(scene, _scene(env)) and env.task.variation == variation
-    assert env.task.definition.target == target
-    first, second = run_script(env, 5, variation), run_script(env, 5, variation)
-    assert first.keyframe_steps == second.keyframe_steps
-    assert np.array_equal(first.keyframe_actions, second.keyframe_actions)
-    _reset(env, 6, variation)
-    assert not np.array_equal(scene, _scene(env))
+    panda.assert_deterministic(env, 5)
+    target = panda.reset(env, 5, None)[0].target
+    assert panda.reset(env, 5, None)[0].target == target
 
 
-def test_every_variation_colours_the_target_peg_and_names_it(env) -> None:
+def test_every_variation_colours_the_target_peg_and_names_it(env, panda) -> None:
     """20 variations: the target peg in colour v, the other two in two other, different colours."""
     firsts, targets = set(), set()
     for variation, (colour, rgb) in enumerate(COLORS):
-        definition, physics = _reset(env, variation, variation)
+        definition, physics = panda.reset(env, variation, variation)
         colours = {name: tuple(physics.model.ptr.geom(name).rgba[:3]) for name in PEGS}
         np.testing.assert_allclose(colours[definition.target], rgb)
         others = [colours[name] for name in PEGS if name != definition.target]
         assert len(set(others)) == 2 and not any(np.allclose(other, rgb) for other in others)
-        descriptions = definition.descriptions(variation)
-        assert len(descriptions) >= 3 and all(f"{colour} " in text for text in descriptions)
-        assert env.task.description == descriptions[0]
-        firsts.add(descriptions[0])
+        firsts.add(panda.assert_described(env, variation, f"{colour} ")[0])
         targets.add(definition.target)
     assert len(firsts) == len(COLORS) and targets == set(PEGS)
 
 
-def test_ring_is_clear_of_the_base_and_inside_the_workspace(env) -> None:
+def test_ring_is_clear_of_the_base_and_inside_the_workspace(env, panda) -> None:
     """The ring spawns 11 cm outside the base's footprint; every peg top and the ring are in RVT's cube."""
     for seed in range(20):
-        definition, physics = _reset(env, seed, 0)
+        definition, physics = panda.reset(env, seed, 0)
         ring = physics.body_position("ring")
         assert outside_base(ring[:2], definition.base_centre, definition.base_yaw) >= RING_DISTANCE
         for point in [ring] + [np.array([*definition.peg_position(name), PEG_TOP]) for name in PEGS]:
@@ -100,15 +59,13 @@ def test_ring_is_clear_of_the_base_and_inside_the_workspace(env) -> None:
 
 
 @pytest.mark.parametrize(("seed", "variation"), [(0, 3), (1, 17)])
-def test_success_only_with_the_ring_around_the_target_peg(env, seed: int, variation: int) -> None:
+def test_success_only_with_the_ring_around_the_target_peg(env, panda, seed: int, variation: int) -> None:
     """False at reset; true after the script, whose keyframes PerAct's heuristic finds; false with the
     ring around another peg, or resting on the target peg's top, or beside it."""
-    definition, physics = _reset(env, seed, variation)
+    definition, physics = panda.reset(env, seed, variation)
     assert not definition.success(physics)
-    result, velocities, gripper = _record(env, seed, variation)
-    assert result.success and definition.success(physics)
+    result, _ = panda.assert_heuristic_matches(env, seed, variation)
     assert len(result.keyframe_steps) == 8
-    assert discover_keyframes(velocities, gripper) == result.keyframe_steps
     peg = definition.peg_position(definition.target)
     other = definition.peg_position(next(name for name in PEGS if name != definition.target))
     _put_ring(physics, other, 0.0)

@@ -5,67 +5,25 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aloha_gpa.data.keyframes import discover_keyframes
-from aloha_gpa.envs import load
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.objects import place_free_body
-from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.tasks.slide_block import TARGETS
 
 TASK = "slide_block_to_color_target"
 
 
-@pytest.fixture(scope="module")
-def env():
-    return load(TASK, cameras=())
-
-
-def _scene(env) -> np.ndarray:
-    return np.concatenate([env.physics.data.qpos.copy(), env.physics.model.ptr.body_pos.ravel()])
-
-
-def _reset(env, seed: int, variation: int) -> None:
-    env.task.random.seed(seed)
-    env.task.config = env.task.config.replace(variation=variation)
-    env.reset()
-
-
-def _record(env, seed: int, variation: int):
-    velocities, gripper = [], []
-
-    def keep(time_step) -> None:
-        velocities.append(time_step.observation["joint_velocities"])
-        gripper.append(time_step.observation["gripper_open"][0])
-
-    result = run_script(env, seed, variation=variation, on_step=keep, on_reset=keep)
-    return result, np.array(velocities), np.array(gripper)
-
-
-def test_same_seed_same_scene_and_demo(env) -> None:
+def test_same_seed_same_scene_and_demo(env, panda) -> None:
     """A seed fixes the scene and the whole scripted demo; another seed moves the block."""
-    first, *_ = _record(env, 3, 1)
-    _reset(env, 3, 1)
-    scene_a = _scene(env)
-    second, *_ = _record(env, 3, 1)
-    _reset(env, 3, 1)
-    assert np.array_equal(scene_a, _scene(env))
-    assert first.keyframe_steps == second.keyframe_steps
-    assert np.array_equal(first.keyframe_actions, second.keyframe_actions)
-    _reset(env, 4, 1)
-    assert not np.array_equal(scene_a, _scene(env))
+    panda.assert_deterministic(env, 3, 1)
 
 
-def test_every_variation_builds_and_is_described(env) -> None:
+def test_every_variation_builds_and_is_described(env, panda) -> None:
     """The 4 variations name their target's colour; the targets are coloured and inside the cube."""
     low, high = np.array(SCENE_BOUNDS[:3]), np.array(SCENE_BOUNDS[3:])
     firsts = set()
     for variation, (colour, rgb) in enumerate(TARGETS):
-        _reset(env, variation, variation)
-        definition, physics = env.task.definition, env.physics
-        descriptions = definition.descriptions(variation)
-        assert len(descriptions) >= 3 and all(colour in text for text in descriptions)
-        assert env.task.description == descriptions[0]
-        firsts.add(descriptions[0])
+        definition, physics = panda.reset(env, variation, variation)
+        firsts.add(panda.assert_described(env, variation, colour)[0])
         assert definition.colour == colour
         assert np.allclose(physics.model.ptr.geom(f"target_{colour}").rgba[:3], rgb)
         for name in ["block"] + [f"target_{c}" for c, _ in TARGETS]:
@@ -74,14 +32,11 @@ def test_every_variation_builds_and_is_described(env) -> None:
 
 
 @pytest.mark.parametrize(("seed", "variation", "pushes"), [(0, 0, 1), (1, 3, 2)])
-def test_success_only_at_the_scripted_end(env, seed: int, variation: int, pushes: int) -> None:
+def test_success_only_at_the_scripted_end(env, panda, seed: int, variation: int, pushes: int) -> None:
     """False at reset, true after the pushes (labelled ignore_collisions), false on another square."""
-    _reset(env, seed, variation)
-    definition, physics = env.task.definition, env.physics
+    definition, physics = panda.reset(env, seed, variation)
     assert not definition.success(physics)
-    result, velocities, gripper = _record(env, seed, variation)
-    assert result.success and definition.success(physics)
-    assert discover_keyframes(velocities, gripper) == result.keyframe_steps
+    result, _ = panda.assert_heuristic_matches(env, seed, variation)
     # 2 waypoints per push (behind the block, the push) and a rise between pushes; pushes ignore collisions
     expected = [0.0, 1.0] if pushes == 1 else [0.0, 1.0, 1.0, 0.0, 1.0]
     assert result.keyframe_actions[:, 8].tolist() == expected
@@ -95,9 +50,9 @@ def test_success_only_at_the_scripted_end(env, seed: int, variation: int, pushes
     assert not definition.success(physics)
 
 
-def test_the_block_stops_with_the_finger(env) -> None:
+def test_the_block_stops_with_the_finger(env, panda) -> None:
     """After the last push the block does not slide on: held still, it moves under 2 mm."""
-    result, *_ = _record(env, 5, 0)
+    result, _ = panda.record(env, 5, 0)
     physics = env.physics
     end = physics.body_position("block")
     for _ in range(10):

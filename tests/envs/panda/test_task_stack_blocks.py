@@ -8,8 +8,6 @@ import itertools
 import numpy as np
 import pytest
 
-from aloha_gpa.data.keyframes import discover_keyframes
-from aloha_gpa.envs import load
 from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES, SCENE_BOUNDS, TABLE_TOP_Z
 from aloha_gpa.envs.panda.objects import place_free_body
 from aloha_gpa.envs.panda.scripted import run_script
@@ -25,69 +23,30 @@ from aloha_gpa.envs.panda.tasks.stack_blocks import (
 TASK = "stack_blocks"
 
 
-@pytest.fixture(scope="module")
-def env():
-    return load(TASK, cameras=())
-
-
-def _reset(env, seed: int, variation: int | None):
-    env.task.random.seed(seed)
-    env.task.config = env.task.config.replace(variation=variation)
-    env.reset()
-    return env.task.definition, env.physics
-
-
-def _scene(env) -> np.ndarray:
-    physics = env.physics
-    return np.concatenate([physics.data.qpos, physics.data.xpos.ravel(), physics.model.ptr.geom_rgba.ravel()])
-
-
-def _record(env, seed: int, variation: int):
-    velocities, gripper = [], []
-
-    def keep(time_step) -> None:
-        velocities.append(time_step.observation["joint_velocities"])
-        gripper.append(time_step.observation["gripper_open"][0])
-
-    result = run_script(env, seed, variation=variation, on_step=keep, on_reset=keep)
-    return result, np.array(velocities), np.array(gripper)
-
-
-def test_same_seed_same_scene_and_demo(env) -> None:
+def test_same_seed_same_scene_and_demo(env, panda) -> None:
     """A seed fixes the variation, the scene and the whole demo; another seed gives another scene."""
-    _reset(env, 7, None)
-    scene, variation = _scene(env), env.task.variation
-    _reset(env, 7, None)
-    assert np.array_equal(scene, _scene(env)) and env.task.variation == variation
-    first, second = run_script(env, 7, 3), run_script(env, 7, 3)
-    assert first.keyframe_steps == second.keyframe_steps
-    assert np.array_equal(first.keyframe_actions, second.keyframe_actions)
-    _reset(env, 8, variation)
-    assert not np.array_equal(scene, _scene(env))
+    panda.assert_deterministic(env, 7, demo_variation=3)
 
 
-def test_variations_map_the_index_as_rlbench(env) -> None:
+def test_variations_map_the_index_as_rlbench(env, panda) -> None:
     """Variation v: 2 + v % 3 blocks of colour v // 3; the 4 targets in it, the 4 distractors not."""
     firsts = set()
     for variation in range(60):
-        definition, physics = _reset(env, variation, variation)
+        definition, physics = panda.reset(env, variation, variation)
         (colour, rgb), count = COLORS[variation // 3], 2 + variation % 3
         assert definition.count == count
         for name in TARGETS:
             np.testing.assert_allclose(physics.model.ptr.geom(name).rgba[:3], rgb)
         for name in DISTRACTORS:
             assert not np.allclose(physics.model.ptr.geom(name).rgba[:3], rgb)
-        descriptions = definition.descriptions(variation)
-        assert len(descriptions) >= 3 and all(f"{count} " in text and colour in text for text in descriptions)
-        assert env.task.description == descriptions[0]
-        firsts.add(descriptions[0])
+        firsts.add(panda.assert_described(env, variation, f"{count} ", colour)[0])
     assert len(firsts) == 60
 
 
-def test_blocks_are_apart_and_inside_the_workspace(env) -> None:
+def test_blocks_are_apart_and_inside_the_workspace(env, panda) -> None:
     """Blocks 12 cm apart, 17 cm from the marker, resting on the table inside RVT's cube."""
     for seed in range(20):
-        definition, physics = _reset(env, seed, 2)
+        definition, physics = panda.reset(env, seed, 2)
         points = [physics.body_position(name) for name in TARGETS + DISTRACTORS]
         for a, b in itertools.combinations(points, 2):
             assert np.linalg.norm(a[:2] - b[:2]) >= BLOCK_SPACING
@@ -98,15 +57,13 @@ def test_blocks_are_apart_and_inside_the_workspace(env) -> None:
 
 
 @pytest.mark.parametrize(("seed", "variation"), [(0, 2), (1, 30)])
-def test_success_only_with_n_blocks_stacked(env, seed: int, variation: int) -> None:
+def test_success_only_with_n_blocks_stacked(env, panda, seed: int, variation: int) -> None:
     """False at reset; true after the script (6 N + 1 keyframes, 25 for 4 blocks, as PerAct's
     heuristic finds them); false once the top block is set down beside the stack."""
-    definition, physics = _reset(env, seed, variation)
+    definition, physics = panda.reset(env, seed, variation)
     assert not definition.success(physics) and definition.stacked(physics) == 0
-    result, velocities, gripper = _record(env, seed, variation)
-    assert result.success and definition.success(physics)
+    result, _ = panda.assert_heuristic_matches(env, seed, variation)
     assert len(result.keyframe_steps) == 6 * definition.count + 1 <= MAX_KEYFRAMES
-    assert discover_keyframes(velocities, gripper) == result.keyframe_steps
     top = max(TARGETS, key=lambda name: physics.body_position(name)[2])
     place_free_body(physics, top, np.array([*(definition.stack + [0.1, 0.0]), TABLE_TOP_Z + BLOCK_HALF]))
     physics.forward()

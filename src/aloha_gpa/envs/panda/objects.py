@@ -1,6 +1,8 @@
-"""Small helpers the task files share: adding bodies to a spec and placing them at reset."""
+"""Small helpers the task files share: adding bodies to a spec, drawing and placing them at reset."""
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -11,6 +13,8 @@ from aloha_gpa.envs.panda.physics import PandaPhysics
 BOX = mujoco.mjtGeom.mjGEOM_BOX
 CYLINDER = mujoco.mjtGeom.mjGEOM_CYLINDER
 CAPSULE = mujoco.mjtGeom.mjGEOM_CAPSULE
+POINT_TRIES = 100
+"""Candidates :func:`spawn_points` draws for one point before it starts the whole set again."""
 
 
 def yaw_quaternion(yaw: float) -> np.ndarray:
@@ -61,3 +65,45 @@ def set_color(
     """Colour the named geoms (opaque)."""
     for geom in geoms:
         physics.model.ptr.geom(geom).rgba[:] = [*rgb, 1.0]
+
+
+def spawn_points(
+    random: np.random.RandomState,
+    count: int,
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    min_distance: float | Sequence[float] = 0.0,
+    accept: Callable[[np.ndarray], bool] | None = None,
+    max_tries: int = 10_000,
+) -> np.ndarray:
+    """``count`` table (x, y) points, (count, 2), drawn uniformly in ``x_range`` x ``y_range``.
+
+    Rejection sampling, one candidate at a time: point ``i`` is at least ``min_distance`` (one
+    float, or one per point) from every point drawn before it, and passes ``accept`` (e.g. clear
+    of a fixed object) where given. A point still unplaced after ``POINT_TRIES`` candidates starts
+    the set again (the earlier points may leave it no room); RuntimeError once ``max_tries``
+    candidates are spent.
+    """
+    if count == 0:
+        return np.empty((0, 2))
+    distances = np.broadcast_to(np.asarray(min_distance, dtype=float), (count,))
+    low, high = (x_range[0], y_range[0]), (x_range[1], y_range[1])
+    points: list[np.ndarray] = []
+    misses = 0
+    for _ in range(max_tries):
+        candidate = random.uniform(low, high)
+        spacing = distances[len(points)]
+        if all(np.linalg.norm(candidate - other) >= spacing for other in points) and (
+            accept is None or accept(candidate)
+        ):
+            points.append(candidate)
+            misses = 0
+            if len(points) == count:
+                return np.array(points)
+        elif (misses := misses + 1) == POINT_TRIES:
+            points, misses = [], 0
+    passing = "" if accept is None else " that pass accept"
+    raise RuntimeError(
+        f"spawn_points: could not place {count} points {min_distance} m apart{passing} in x {x_range}, "
+        f"y {y_range} in {max_tries} candidates"
+    )

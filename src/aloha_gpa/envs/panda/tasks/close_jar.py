@@ -15,7 +15,7 @@ import numpy as np
 
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import CYLINDER, place_body, place_free_body, set_color
+from aloha_gpa.envs.panda.objects import CYLINDER, place_body, place_free_body, set_color, spawn_points
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import COLORS, TaskDefinition, top_down_quaternion
 
@@ -29,26 +29,12 @@ GRASP_HEIGHT = 0.0145
 """m above the table: the TCP when grasping the lid (the fingertips 6 mm above the table)."""
 SUCCESS_HEIGHT, SUCCESS_RADIUS = 0.05, 0.02
 """The success region: the lid's centre up to 5 cm above the jar's top, within 2 cm of its axis."""
-SPAWN_LOW, SPAWN_HIGH = np.array([0.06, -0.28]), np.array([0.34, 0.28])
+SPAWN_X, SPAWN_Y = (0.06, 0.34), (-0.28, 0.28)
 JAR_SPACING, LID_SPACING = 0.15, 0.19
 """Minimum centre distances: jar to jar (the open fingers beside the other jar when placing), and
 lid to jar (the hand, 21 cm wide, beside a jar while the fingers grasp the lid)."""
 TRANSIT_CLEARANCE = 0.08
 """m: the held lid's bottom above the jar's top during the transit."""
-
-
-def spawn_points(random: np.random.RandomState, spacings: list[float]) -> list[np.ndarray]:
-    """Table (x, y) points in the spawn area; point ``i`` is ``spacings[i]`` from every earlier one."""
-    while True:
-        points: list[np.ndarray] = []
-        for spacing in spacings:
-            for _ in range(100):
-                point = random.uniform(SPAWN_LOW, SPAWN_HIGH)
-                if all(np.linalg.norm(point - other) >= spacing for other in points):
-                    points.append(point)
-                    break
-        if len(points) == len(spacings):
-            return points
 
 
 class CloseJar(TaskDefinition):
@@ -83,7 +69,7 @@ class CloseJar(TaskDefinition):
     def initialize(self, physics: PandaPhysics, random: np.random.RandomState, variation: int) -> None:
         self.target = JARS[variation % 2]
         distractor = int(random.choice([i for i in range(len(COLORS)) if i != variation]))
-        *jars, lid = spawn_points(random, [0.0, JAR_SPACING, LID_SPACING])
+        *jars, lid = spawn_points(random, 3, SPAWN_X, SPAWN_Y, (0.0, JAR_SPACING, LID_SPACING))
         for name, point in zip(JARS, jars, strict=True):
             colour = variation if name == self.target else distractor
             place_body(physics, name, np.array([*point, TABLE_TOP_Z]))

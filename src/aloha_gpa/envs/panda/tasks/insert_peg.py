@@ -21,7 +21,7 @@ import numpy as np
 
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import BOX, place_body, place_free_body, rotate_z, set_color
+from aloha_gpa.envs.panda.objects import BOX, place_body, place_free_body, rotate_z, set_color, spawn_points
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import COLORS, TaskDefinition, top_down_quaternion
 
@@ -44,7 +44,7 @@ TRANSIT = 0.025
 """m: the held ring's bottom above the pegs' tops on the way to the target peg."""
 INSERTED = 0.005
 """m: the ring's bottom above the base when it is released around the peg."""
-SPAWN_LOW, SPAWN_HIGH = np.array([0.06, -0.3]), np.array([0.36, 0.3])
+SPAWN_X, SPAWN_Y = (0.06, 0.36), (-0.3, 0.3)
 BASE_LOW, BASE_HIGH = np.array([0.12, -0.12]), np.array([0.3, 0.12])
 BASE_YAW = 0.4
 RING_DISTANCE = 0.11
@@ -110,9 +110,13 @@ class InsertOntoSquarePeg(TaskDefinition):
         self.base_centre = random.uniform(BASE_LOW, BASE_HIGH)
         self.base_yaw = random.uniform(-BASE_YAW, BASE_YAW)
         place_body(physics, "peg_base", np.array([*self.base_centre, TABLE_TOP_Z]), self.base_yaw)
-        ring = random.uniform(SPAWN_LOW, SPAWN_HIGH)
-        while outside_base(ring, self.base_centre, self.base_yaw) < RING_DISTANCE:
-            ring = random.uniform(SPAWN_LOW, SPAWN_HIGH)
+        (ring,) = spawn_points(
+            random,
+            1,
+            SPAWN_X,
+            SPAWN_Y,
+            accept=lambda point: outside_base(point, self.base_centre, self.base_yaw) >= RING_DISTANCE,
+        )
         place_free_body(
             physics, "ring", np.array([*ring, TABLE_TOP_Z + RING_HALF_HEIGHT]), random.uniform(-np.pi, np.pi)
         )

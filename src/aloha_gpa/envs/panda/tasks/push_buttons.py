@@ -34,7 +34,7 @@ import numpy as np
 
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import BOX, CYLINDER, place_body, set_color
+from aloha_gpa.envs.panda.objects import BOX, CYLINDER, place_body, set_color, spawn_points
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import COLORS, TaskDefinition, top_down_quaternion
 
@@ -102,8 +102,10 @@ class PushButtons(TaskDefinition):
         spare = [i for i in range(len(BUTTON_COLORS)) if BUTTON_COLORS[i][0] not in self.colours]
         extra = random.choice(len(spare), size=MAX_BUTTONS - len(self.colours), replace=False)
         names = list(self.colours) + [BUTTON_COLORS[spare[k]][0] for k in extra]
-        for i, position in enumerate(_spawn_positions(random)):
-            place_body(physics, f"button{i}", position, random.uniform(-np.pi / 4, np.pi / 4))
+        for i, point in enumerate(spawn_points(random, MAX_BUTTONS, SPAWN_X, SPAWN_Y, MIN_DISTANCE)):
+            place_body(
+                physics, f"button{i}", np.array([*point, TABLE_TOP_Z]), random.uniform(-np.pi / 4, np.pi / 4)
+            )
             physics.data.qpos[physics.model.ptr.joint(f"button{i}_joint").qposadr[0]] = 0.0
             set_color(physics, [f"button{i}_base"], dict(BUTTON_COLORS)[names[i]])
             set_color(physics, [f"button{i}_cap"], UNPRESSED_RGB)
@@ -148,13 +150,3 @@ def variation_colours(variation: int) -> tuple[str, ...]:
     """The colours to press, in order, for ``variation`` (RLBench's mapping, module docstring)."""
     triple = PERMUTATIONS[variation // MAX_BUTTONS]
     return tuple(BUTTON_COLORS[k][0] for k in triple[: 1 + variation % MAX_BUTTONS])
-
-
-def _spawn_positions(random: np.random.RandomState) -> list[np.ndarray]:
-    """Three button places on the table, at least ``MIN_DISTANCE`` apart (rejection sampling)."""
-    positions: list[np.ndarray] = []
-    while len(positions) < MAX_BUTTONS:
-        candidate = np.array([random.uniform(*SPAWN_X), random.uniform(*SPAWN_Y), TABLE_TOP_Z])
-        if all(np.linalg.norm(candidate - other) >= MIN_DISTANCE for other in positions):
-            positions.append(candidate)
-    return positions

@@ -24,7 +24,14 @@ import numpy as np
 
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import BOX, add_free_box, place_body, place_free_body, set_color
+from aloha_gpa.envs.panda.objects import (
+    BOX,
+    add_free_box,
+    place_body,
+    place_free_body,
+    set_color,
+    spawn_points,
+)
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import COLORS, TaskDefinition, top_down_quaternion
 
@@ -36,8 +43,8 @@ BLOCK_HALF = 0.025
 MARKER_HALF = 0.04
 """The stack region's half side: a block counts when its centre is over the marker."""
 REGION_HEIGHT = 0.3
-SPAWN_LOW, SPAWN_HIGH = np.array([0.06, -0.32]), np.array([0.36, 0.32])
-STACK_LOW, STACK_HIGH = np.array([0.05, -0.2]), np.array([0.3, 0.2])
+SPAWN_X, SPAWN_Y = (0.06, 0.36), (-0.32, 0.32)
+STACK_X, STACK_Y = (0.05, 0.3), (-0.2, 0.2)
 """The marker stays nearer the robot: the top of a 4-block stack must be reachable from above."""
 BLOCK_SPACING, STACK_SPACING = 0.12, 0.17
 """Minimum centre distances: block to block (the open fingers, 14 cm across, beside a turned
@@ -55,21 +62,6 @@ PRE_GRASP = 0.1
 """m: the TCP above a block before its grasp, and above the stack at the end."""
 DROP = 0.003
 """m: the held block's bottom above the stack's top at release."""
-
-
-def spawn_points(random: np.random.RandomState, count: int) -> tuple[np.ndarray, list[np.ndarray]]:
-    """The marker's (x, y) and ``count`` block points, spaced as ``BLOCK_SPACING``/``STACK_SPACING``."""
-    while True:
-        stack = random.uniform(STACK_LOW, STACK_HIGH)
-        blocks: list[np.ndarray] = []
-        for _ in range(100 * count):
-            point = random.uniform(SPAWN_LOW, SPAWN_HIGH)
-            if np.linalg.norm(point - stack) >= STACK_SPACING and all(
-                np.linalg.norm(point - other) >= BLOCK_SPACING for other in blocks
-            ):
-                blocks.append(point)
-                if len(blocks) == count:
-                    return stack, blocks
 
 
 def lift_height(start: np.ndarray, end: np.ndarray, end_bottom: float, obstacles: list[np.ndarray]) -> float:
@@ -125,7 +117,15 @@ class StackBlocks(TaskDefinition):
         colour, self.count = variation // MAX_STACKED_BLOCKS, 2 + variation % MAX_STACKED_BLOCKS
         distractor = int(random.choice([i for i in range(len(COLORS)) if i != colour]))
         while True:  # redraw the rare scene whose blocks are too crowded for the lifts
-            self.stack, blocks = spawn_points(random, len(TARGETS + DISTRACTORS))
+            self.stack = spawn_points(random, 1, STACK_X, STACK_Y)[0]
+            blocks = spawn_points(
+                random,
+                len(TARGETS + DISTRACTORS),
+                SPAWN_X,
+                SPAWN_Y,
+                BLOCK_SPACING,
+                accept=lambda point: np.linalg.norm(point - self.stack) >= STACK_SPACING,
+            )
             positions = dict(zip(TARGETS + DISTRACTORS, blocks, strict=True))
             if max(lift for _, lift in self.plan(positions)) <= MAX_LIFT:
                 break
