@@ -34,6 +34,11 @@ MAX_TRIES = 10
 """Seeds tried per episode before giving up on it."""
 
 
+def demo_seeds(seed: int, index: int, episodes: int) -> list[int]:
+    """The seeds episode ``index`` of ``episodes`` tries, in order (the module docstring's schedule)."""
+    return [seed + index + k * episodes for k in range(MAX_TRIES)]
+
+
 @dataclass(frozen=True)
 class KeyframeGenerateConfig:
     """What to record; checked on construction.
@@ -83,7 +88,7 @@ class KeyframeGenerateConfig:
         return self.variations[index % len(self.variations)]
 
     def seeds_of(self, index: int) -> list[int]:
-        return [self.seed + index + k * self.episodes for k in range(MAX_TRIES)]
+        return demo_seeds(self.seed, index, self.episodes)
 
 
 @dataclass
@@ -128,7 +133,7 @@ def _render(env, states: list[np.ndarray], steps: np.ndarray, cameras: tuple[str
     for step in steps:
         physics.data.qpos[:] = states[step]
         physics.forward()
-        observation = task.camera_observation(physics)
+        observation = task.camera_frames(physics)
         for kind in collected:
             for camera in cameras:
                 collected[kind][camera].append(observation[kind][camera])

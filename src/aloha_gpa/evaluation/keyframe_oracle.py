@@ -15,11 +15,10 @@ from typing import Any
 
 from tqdm import tqdm
 
+from aloha_gpa.data.keyframe_generate import demo_seeds
+from aloha_gpa.evaluation.results import INFO_FILE
 from aloha_gpa.evaluation.stats import wilson_interval
 from aloha_gpa.files import write_json
-
-INFO_FILE = "eval_info.json"
-MAX_TRIES = 10
 
 
 @dataclass(frozen=True)
@@ -93,13 +92,14 @@ def keyframe_oracle(
     result = KeyframeOracleResult(task, seed)
     for index in tqdm(range(episodes), desc=f"oracle {task}", unit="episode", disable=not show_progress):
         variation = index % count
-        for episode_seed in (seed + index + k * episodes for k in range(MAX_TRIES)):
+        for episode_seed in demo_seeds(seed, index, episodes):
             script = run_script(script_env, episode_seed, variation=variation)
             if script.success:
                 break
             result.script_failures += 1
         else:
-            raise RuntimeError(f"{task} variation {variation}: no successful script in {MAX_TRIES} seeds")
+            tried = demo_seeds(seed, index, episodes)
+            raise RuntimeError(f"{task} variation {variation}: no successful script in seeds {tried}")
         start = time.perf_counter()
         _, info = replay_env.reset(seed=episode_seed, options={"variation": variation})
         for action in script.keyframe_actions:

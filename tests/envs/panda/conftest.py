@@ -70,7 +70,8 @@ def run_waypoints(env, seed: int, variation: int, select) -> None:
     env.task.random.seed(seed)
     env.task.config = env.task.config.replace(variation=variation)
     controller = MotionController(env)
-    controller.reset(env.reset())
+    env.reset()
+    controller.reset()
     for waypoint in select(env.task.definition.waypoints(env.physics)):
         controller.execute(waypoint)
 

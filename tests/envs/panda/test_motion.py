@@ -30,7 +30,7 @@ class Recorder:
         self.frames = [time_step.observation]
         self.checks: list = []
         self.controller = MotionController(env, on_step=self._record)
-        self.controller.reset(time_step)
+        self.controller.reset()
 
     def _record(self, time_step) -> None:
         self.frames.append(time_step.observation)

@@ -148,8 +148,8 @@ class KeyframeEnv(gymnasium.Env):
         task.config = self.config.replace(variation=variation)
         if seed is not None:
             task.random.seed(seed)
-        time_step = self._env.reset()
-        self._controller.reset(time_step)
+        self._env.reset()
+        self._controller.reset()
         self._keyframes, self._failure = 0, ""
         return self._observation(), self._info()
 

@@ -24,7 +24,7 @@ import dm_env
 import mujoco
 import numpy as np
 
-from aloha_gpa.envs.panda.constants import ARM_GAINS, CONTROL_HZ
+from aloha_gpa.envs.panda.constants import CONTROL_HZ
 from aloha_gpa.envs.panda.kinematics import Kinematics, quaternion_error
 
 REST_SPEED = 0.1
@@ -51,9 +51,6 @@ SETTLE_STEPS = 25
 """At most this many steps after a move for the arm to come to rest, else the move failed."""
 SAFE_HEIGHT = 0.15
 """m above the highest of the start and target: the transit height of a collision-aware detour."""
-JOINT_DAMPING = np.array([100.0] * 4 + [10.0] * 3)
-FEEDFORWARD = JOINT_DAMPING / np.array(ARM_GAINS)
-"""s: the servo's velocity lag (damping / gain); commanding q + lag * dq/dt cancels it."""
 
 
 class MotionError(RuntimeError):
@@ -209,17 +206,19 @@ class MotionController:
         self.on_step = on_step
         self.frame = 0
         self.gripper_command = float(physics.gripper_open())
-        self.last_time_step: dm_env.TimeStep | None = None
+        model = physics.model.ptr
+        # s: each arm servo's velocity lag (joint damping / position gain); commanding
+        # q + lag * dq/dt cancels it
+        self.feedforward = model.dof_damping[physics.arm_dof_index] / model.actuator_gainprm[:7, 0]
 
-    def reset(self, time_step: dm_env.TimeStep) -> None:
-        """Start counting frames at a new episode's first time step."""
-        self.frame, self.last_time_step = 0, time_step
+    def reset(self) -> None:
+        """Start counting frames at a new episode (call right after the environment's reset)."""
+        self.frame = 0
         self.gripper_command = float(self.env.physics.gripper_open())
 
     def _step(self, joint_target: np.ndarray) -> dm_env.TimeStep:
         time_step = self.env.step(np.concatenate([joint_target, [self.gripper_command]]))
         self.frame += 1
-        self.last_time_step = time_step
         if self.on_step is not None:
             self.on_step(time_step)
         return time_step
@@ -236,7 +235,7 @@ class MotionController:
         velocity = np.gradient(np.vstack([q_start, path]), axis=0)[1:] * CONTROL_HZ
         velocity[-1] = 0.0
         for target, speed in zip(path, velocity, strict=True):
-            self._step(target + FEEDFORWARD * speed)
+            self._step(target + self.feedforward * speed)
         final = path[-1]
         for _ in range(SETTLE_STEPS):
             if np.abs(physics.joint_velocities()).max() < REST_SPEED:

@@ -60,7 +60,7 @@ def run_script(
     if on_reset is not None:
         on_reset(time_step)
     controller = MotionController(env, on_step=on_step)
-    controller.reset(time_step)
+    controller.reset()
     waypoints = task.definition.waypoints(env.physics)
     steps: list[int] = []
     actions: list[np.ndarray] = []

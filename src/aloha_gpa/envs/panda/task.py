@@ -190,30 +190,32 @@ class PandaTask(base.Task):
             observation.update(self.camera_observation(physics))
         return observation
 
-    def camera_observation(self, physics: PandaPhysics) -> dict[str, dict[str, np.ndarray]]:
-        """``rgb``, ``depth``, ``point_cloud``, ``intrinsics`` and ``extrinsics`` per camera."""
+    def camera_frames(self, physics: PandaPhysics) -> dict[str, dict[str, np.ndarray]]:
+        """``rgb``, ``depth``, ``intrinsics`` and ``extrinsics`` per camera (what a file stores)."""
         if self._rig is None:
             self._rig = CameraRig(
                 physics.model.ptr, self.config.cameras, self.config.image_size, self.config.render
             )
         model, data = physics.model.ptr, physics.data.ptr
-        rgb = self._rig.render(data)
-        depth = self._rig.render_depth(data)
-        far = camera_geometry.far_plane(model)
-        intrinsics, extrinsics, clouds = {}, {}, {}
-        for camera in self.config.cameras:
-            intrinsics[camera] = camera_geometry.intrinsics(model, camera, self.config.image_size)
-            extrinsics[camera] = camera_geometry.extrinsics(data, camera)
-            clouds[camera] = camera_geometry.depth_to_points(
-                depth[camera], intrinsics[camera], extrinsics[camera], far
-            )
+        cameras, size = self.config.cameras, self.config.image_size
         return {
-            "rgb": rgb,
-            "depth": depth,
-            "point_cloud": clouds,
-            "intrinsics": intrinsics,
-            "extrinsics": extrinsics,
+            "rgb": self._rig.render(data),
+            "depth": self._rig.render_depth(data),
+            "intrinsics": {camera: camera_geometry.intrinsics(model, camera, size) for camera in cameras},
+            "extrinsics": {camera: camera_geometry.extrinsics(data, camera) for camera in cameras},
         }
+
+    def camera_observation(self, physics: PandaPhysics) -> dict[str, dict[str, np.ndarray]]:
+        """:meth:`camera_frames` plus each camera's world-frame ``point_cloud`` (NaN background)."""
+        frames = self.camera_frames(physics)
+        far = camera_geometry.far_plane(physics.model.ptr)
+        frames["point_cloud"] = {
+            camera: camera_geometry.depth_to_points(
+                depth, frames["intrinsics"][camera], frames["extrinsics"][camera], far
+            )
+            for camera, depth in frames["depth"].items()
+        }
+        return frames
 
     def close(self) -> None:
         """Release the renderer."""
