@@ -20,10 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -31,7 +28,7 @@ from typing import Any
 from aloha_gpa.evaluation import wilson_interval
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
-from common import RESULTS_DIR, machine
+from common import RESULTS_DIR, in_parallel, machine, run_command, trained_step
 
 EVAL_SEED = 1000
 """Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
@@ -148,20 +145,6 @@ class Layout:
         )
 
 
-def run_command(argv: list[str], threads: int, log: Path) -> None:
-    """``python -m aloha_gpa.cli ARGV`` in a subprocess with ``threads`` torch threads, output to ``log``."""
-    log.parent.mkdir(parents=True, exist_ok=True)
-    environment = {**os.environ, "OMP_NUM_THREADS": str(threads), "TQDM_MININTERVAL": "30"}
-    with log.open("a") as output:
-        output.write(f"\n$ aloha-gpa {' '.join(argv)}\n")
-        output.flush()
-        result = subprocess.run(
-            [sys.executable, "-m", "aloha_gpa.cli", *argv], env=environment, stdout=output, stderr=output
-        )
-    if result.returncode != 0:
-        raise RuntimeError(f"aloha-gpa {' '.join(argv)} failed (rc {result.returncode}); see {log}")
-
-
 def preset_steps(preset: str) -> int:
     return int(preset_training(preset)["steps"])
 
@@ -223,12 +206,6 @@ def pretrain(layout: Layout, cells: list[Cell], threads: int) -> None:
             str(folder),
         ]
         run_command(argv, threads, layout.root / "logs" / f"grasp_{folder.name}.log")
-
-
-def trained_step(run: Path) -> int:
-    """The step of a run's ``last`` checkpoint (0 when there is none)."""
-    trainer = run / "checkpoints" / "last" / "trainer.json"
-    return json.loads(trainer.read_text())["step"] if trainer.is_file() else 0
 
 
 def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
@@ -312,14 +289,6 @@ def evaluate_job(plan: Plan, layout: Layout, job: EvalJob, threads: int) -> None
     info = json.loads((out.with_suffix("") / "eval_info.json").read_text())
     info["minutes"] = (time.perf_counter() - started) / 60
     write_json(out, info)
-
-
-def in_parallel(function, items: list, jobs: int) -> None:
-    """``function(item, threads)`` for every item, ``jobs`` at a time, threads shared out."""
-    threads = max(1, (os.cpu_count() or 1) // jobs)
-    with ThreadPoolExecutor(jobs) as pool:
-        for future in [pool.submit(function, item, threads) for item in items]:
-            future.result()
 
 
 def paper_fps() -> dict[str, float]:

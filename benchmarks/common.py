@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from aloha_gpa.files import write_json
@@ -28,3 +32,31 @@ def write_result(name: str, payload: dict) -> Path:
     """Write ``payload`` to ``benchmarks/results/<name>.json`` atomically."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     return write_json(RESULTS_DIR / f"{name}.json", payload)
+
+
+def run_command(argv: list[str], threads: int, log: Path) -> None:
+    """``python -m aloha_gpa.cli ARGV`` in a subprocess with ``threads`` torch threads, output to ``log``."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    environment = {**os.environ, "OMP_NUM_THREADS": str(threads), "TQDM_MININTERVAL": "30"}
+    with log.open("a") as output:
+        output.write(f"\n$ aloha-gpa {' '.join(argv)}\n")
+        output.flush()
+        result = subprocess.run(
+            [sys.executable, "-m", "aloha_gpa.cli", *argv], env=environment, stdout=output, stderr=output
+        )
+    if result.returncode != 0:
+        raise RuntimeError(f"aloha-gpa {' '.join(argv)} failed (rc {result.returncode}); see {log}")
+
+
+def trained_step(run: Path) -> int:
+    """The step of a run's ``last`` checkpoint (0 when there is none)."""
+    trainer = run / "checkpoints" / "last" / "trainer.json"
+    return json.loads(trainer.read_text())["step"] if trainer.is_file() else 0
+
+
+def in_parallel(function, items: list, jobs: int) -> None:
+    """``function(item, threads)`` for every item, ``jobs`` at a time, threads shared out."""
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    with ThreadPoolExecutor(jobs) as pool:
+        for future in [pool.submit(function, item, threads) for item in items]:
+            future.result()

@@ -7,11 +7,13 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
 2. Encoder only (4 layers, d 512): ACT's transformer encoder vs RAM (Mamba, Mamba-2) on 300 to
    2400 image tokens (1 to 8 views of 300) plus the 2 prefix tokens.
 3. This machine's measured matmul peak (2048^3, fp32 and bf16) and each policy's achieved rate.
+4. The keyframe policies ``rvt2`` and ``c2f_ram``: one keyframe prediction (both renders, both
+   stages, both decodes, the heads) at the ``paper`` and ``cpu`` presets, fp32 and bf16, batch 1.
 
 Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``.
 
     python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--n-cameras 1 4]
-        [--tokens 300 600 1200 2400]
+        [--tokens 300 600 1200 2400] [--keyframe-presets paper cpu]
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import argparse
 
 import torch
 
+from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 from aloha_gpa.evaluation.speed import Latency, fps_rows, matmul_peak, time_calls
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.ram import RAMEncoder
@@ -87,6 +90,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--n-cameras", type=int, nargs="+", default=[1, 4])
     parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400])
+    parser.add_argument("--keyframe-presets", nargs="*", default=["paper", "cpu"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -133,6 +137,10 @@ def main() -> None:
                     flush=True,
                 )
 
+    keyframe_rows = keyframe_fps_rows(
+        ("rvt2", "c2f_ram"), presets=args.keyframe_presets, iterations=max(3, args.iterations // 2)
+    )
+
     info = machine()
     payload = {
         "machine": info,
@@ -140,6 +148,7 @@ def main() -> None:
         "matmul_peak_gflops": {k: v / 1e9 for k, v in peaks.items()},
         "policies": policy_rows,
         "encoders": encoder_rows,
+        "keyframe_policies": keyframe_rows,
     }
     print(f"machine: {info['cpu']}, {info['cores']} cores, {args.threads} torch threads, batch 1")
     print(f"wrote {write_result('policy_fps', payload)}")

@@ -27,3 +27,15 @@ def test_readme_panda_example_runs():
     assert namespace["script"].success
     assert namespace["info"]["is_success"] and namespace["info"]["description"].startswith("take the steak")
     assert namespace["observation"]["point_cloud"]["front"].shape == (128, 128, 3)
+
+
+def test_readme_keyframe_policy_example_runs():
+    """The keyframe policies' example: one predicted keyframe executed in the keyframe environment."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
+    keyframe = [block for block in blocks if "KeyframePolicy(" in block]
+    assert len(keyframe) == 1, "README has no keyframe policy example"
+    namespace: dict = {}
+    exec(compile(keyframe[0], str(README), "exec"), namespace)
+    assert namespace["prediction"].coarse_views.shape == (1, 3, 10, 16, 16)
+    assert namespace["action"].shape == (9,)
+    assert namespace["info"]["keyframe"] == 1

@@ -30,7 +30,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         choices=(*ALOHA.tasks, *PANDA.tasks),
         help="task of --oracle (default: the checkpoint's); a Panda task replays its demos' keyframes",
     )
-    parser.add_argument("--episodes", type=int, default=50, help="episodes")
+    parser.add_argument(
+        "--tasks",
+        nargs="+",
+        metavar="TASK",
+        help="keyframe checkpoints: Panda tasks to evaluate, or all (default: all the checkpoint's)",
+    )
+    parser.add_argument("--episodes", type=int, default=50, help="episodes (keyframe policies: per task)")
     parser.add_argument(
         "--hz",
         type=int,
@@ -51,6 +57,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         metavar="M",
         help="ACT's ensembling coefficient, e.g. 0.01 (default: off, the action queue)",
     )
+    _add_output_options(parser)
+    parser.set_defaults(run=_run_eval)
+
+
+def _add_output_options(parser: argparse.ArgumentParser) -> None:
+    """Where an evaluation's records go: rerun recording, videos, eval_info.json; the render look."""
     parser.add_argument(
         "--rerun",
         type=Path,
@@ -70,7 +82,6 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         help="folder of eval_info.json (default: outputs/eval/<run>_<hz>hz)",
     )
     parser.add_argument("--fast-render", action="store_true", help="no shadows, no multisampling")
-    parser.set_defaults(run=_run_eval)
 
 
 def _oracle(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str]:
@@ -94,9 +105,16 @@ def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, A
     import torch
 
     from aloha_gpa.evaluation import EvalConfig
-    from aloha_gpa.training.checkpoint import load_policy
+    from aloha_gpa.training.loading import load_policy
 
     policy, info = load_policy(args.checkpoint, temporal_ensemble=args.temporal_ensemble)
+    if info["family"] == "keyframe":
+        return policy, info, "keyframe"
+    if args.tasks is not None:
+        raise ValueError(
+            f"--tasks: applies to keyframe policies; {args.checkpoint} holds the chunked-action policy "
+            f"{info['policy']} trained on {info['env'].task} (use --task)"
+        )
     env: EnvConfig = info["env"]
     if args.task is not None and args.task != env.task:
         raise ValueError(f"--task: the checkpoint was trained on {env.task}, not {args.task}")
@@ -124,12 +142,53 @@ def _keyframe_oracle(args: argparse.Namespace) -> None:
     print(f"eval_info.json: {path}")
 
 
+def _keyframe_tasks(args: argparse.Namespace, trained: tuple[str, ...]) -> list[str]:
+    if args.tasks is None or args.tasks == ["all"]:
+        return list(trained)
+    unknown = [task for task in args.tasks if task not in PANDA.tasks]
+    if unknown:
+        raise ValueError(f"--tasks: unknown Panda task(s) {unknown}; allowed: {list(PANDA.tasks)} or all")
+    untrained = [task for task in args.tasks if task not in trained]
+    if untrained:
+        raise ValueError(f"--tasks: {untrained} not trained on; the checkpoint knows {list(trained)}")
+    return list(args.tasks)
+
+
+def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
+    import torch
+
+    from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes
+
+    flags = {"--task": args.task, "--hz": args.hz, "--envs": args.num_envs != 1, "--video": args.video}
+    flags["--fast-render"] = args.fast_render
+    ignored = [flag for flag, value in flags.items() if value]
+    if ignored:
+        raise ValueError(f"{', '.join(ignored)}: not for a keyframe policy ({info['policy']}); use --tasks")
+    tasks = _keyframe_tasks(args, info["tasks"])
+    policy.to("cuda" if torch.cuda.is_available() else "cpu")
+    settings = {"tasks": tasks, "episodes": args.episodes, "seed": args.seed}
+    if args.rerun is None:
+        result = evaluate_keyframes(policy, info, **settings)
+    else:
+        from aloha_gpa.viz_keyframes import KeyframeRolloutLogger
+
+        with KeyframeRolloutLogger(args.rerun, policy) as logger:
+            result = evaluate_keyframes(policy, info, logger=logger, **settings)
+    path = result.write(args.out or Path("outputs") / "eval" / args.checkpoint.resolve().name)
+    print(result.format_table())
+    print(f"eval_info.json: {path}")
+    if args.rerun is not None:
+        print(f"recording: {args.rerun}")
+
+
 def _run_eval(args: argparse.Namespace) -> None:
     from aloha_gpa.evaluation import evaluate
 
     if args.oracle and args.task in PANDA.tasks:
         _keyframe_oracle(args)
         return
+    if args.oracle and args.tasks is not None:
+        raise ValueError("--tasks: applies to keyframe checkpoints; --oracle takes --task")
 
     settings = {
         "episodes": args.episodes,
@@ -138,6 +197,9 @@ def _run_eval(args: argparse.Namespace) -> None:
         "temporal_ensemble": args.temporal_ensemble,
     }
     policy, config, name = (_oracle if args.oracle else _trained)(args, settings)
+    if name == "keyframe":
+        _keyframe_policy(args, policy, config)
+        return
     if args.rerun is None:
         result = evaluate(policy, config, video_dir=args.video)
     else:

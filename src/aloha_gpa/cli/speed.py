@@ -6,6 +6,7 @@ import argparse
 
 from aloha_gpa.cli.argtypes import HelpFormatter, image_size, size_text
 from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.models.ram import MIXERS
 
 PAPER_IMAGE_SIZE = (480, 640)
@@ -22,7 +23,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         nargs="+",
         default=list(POLICY_NAMES),
         metavar="NAME",
-        help=f"policies, of {', '.join(POLICY_NAMES)}",
+        help=f"policies, of {', '.join(POLICY_NAMES + KEYFRAME_POLICY_NAMES)} (keyframe policies: one "
+        "prediction = both renders, stages and decodes, the preset's point count)",
     )
     parser.add_argument(
         "--n-cameras", type=int, nargs="+", default=[1], metavar="N", help="camera counts to measure (1..4)"
@@ -55,24 +57,38 @@ def _run_fps(args: argparse.Namespace) -> None:
     from aloha_gpa.evaluation.speed import fps_rows, matmul_peak
     from aloha_gpa.training.config import preset_model
 
-    unknown = [name for name in args.policies if name not in POLICY_NAMES]
+    allowed = POLICY_NAMES + KEYFRAME_POLICY_NAMES
+    unknown = [name for name in args.policies if name not in allowed]
     if unknown:
-        raise ValueError(f"--policies: unknown {unknown}; allowed: {list(POLICY_NAMES)}")
+        raise ValueError(f"--policies: unknown {unknown}; allowed: {list(allowed)}")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     device = "cuda" if torch.cuda.is_available() else "cpu"
-    act = preset_model(args.preset, ("top",), STATE_SIZE, ACTION_SIZES["joint"])
-    print(
-        f"{device}, {torch.get_num_threads()} threads, batch 1, {args.preset}-size model, "
-        f"{size_text(args.image_size)} images, a fresh chunk per call"
-    )
+    print(f"{device}, {torch.get_num_threads()} threads, batch 1, {args.preset}-size models")
     if device == "cpu":
         peak = {
             p: matmul_peak(torch.float32 if p == "fp32" else torch.bfloat16) / 1e9 for p in args.precision
         }
         print("matmul peak: " + ", ".join(f"{p} {v:.0f} GFLOP/s" for p, v in peak.items()))
+    keyframe = [name for name in args.policies if name in KEYFRAME_POLICY_NAMES]
+    if keyframe:
+        from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
+
+        print("keyframe policies: one prediction (both renders, stages and decodes), the preset's points")
+        keyframe_fps_rows(
+            keyframe,
+            presets=[args.preset],
+            precisions=args.precision,
+            iterations=args.iterations,
+            device=device,
+        )
+    chunked = [name for name in args.policies if name in POLICY_NAMES]
+    if not chunked:
+        return
+    print(f"chunked-action policies: {size_text(args.image_size)} images, a fresh chunk per call")
+    act = preset_model(args.preset, ("top",), STATE_SIZE, ACTION_SIZES["joint"])
     fps_rows(
-        args.policies,
+        chunked,
         cameras=args.n_cameras,
         image_size=args.image_size,
         precisions=args.precision,

@@ -7,9 +7,10 @@ from pathlib import Path
 
 from aloha_gpa.cli.argtypes import HelpFormatter, image_size
 from aloha_gpa.envs import SUITES
-from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.models.discrete.language import LANGUAGE_ENCODERS
+from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.models.ram import MIXERS
-from aloha_gpa.training.config import PRESETS
+from aloha_gpa.training.config import ALL_POLICY_NAMES, PRESETS, TrainConfig
 
 PRESET_DEFAULT = "(default: the preset's)"
 DEFAULT_CAMERAS = list(SUITES["aloha"].default_cameras)
@@ -25,8 +26,15 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
     train = commands.add_parser(
         "train", help="train a policy on recorded demonstrations", formatter_class=HelpFormatter
     )
-    train.add_argument("--policy", choices=POLICY_NAMES, help="policy to train (required unless --resume)")
-    train.add_argument("--data", type=Path, help="folder of episodes (required unless --resume)")
+    train.add_argument(
+        "--policy", choices=ALL_POLICY_NAMES, help="policy to train (required unless --resume)"
+    )
+    train.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        help="folder of episodes (required unless --resume); keyframe policies: task folders or their parent",
+    )
     train.add_argument("--preset", choices=PRESETS, default="cpu", help="model size and training schedule")
     train.add_argument("--out", type=Path, help="run folder (default: runs/<policy>_<data folder>)")
     train.add_argument(
@@ -62,7 +70,27 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
     train.add_argument(
         "--pretrain-grasp", action="store_true", help="gpa_*: pretrain the detector first (into RUN/grasp)"
     )
+    _add_keyframe_options(train)
     train.set_defaults(run=_run_train)
+
+
+def _add_keyframe_options(train: argparse.ArgumentParser) -> None:
+    """The options of the keyframe policies (Panda)."""
+    train.add_argument(
+        "--tasks",
+        nargs="+",
+        default=["all"],
+        metavar="TASK",
+        help=f"keyframe policies ({', '.join(KEYFRAME_POLICY_NAMES)}): tasks to train on, or all",
+    )
+    train.add_argument(
+        "--language",
+        choices=LANGUAGE_ENCODERS,
+        help="keyframe policies: instruction encoder (default: learned; clip needs --clip-weights)",
+    )
+    train.add_argument(
+        "--clip-weights", help="keyframe policies: a local CLIP RN50 weights file (default: none)"
+    )
 
 
 def _add_pretrain_grasp(commands: argparse._SubParsersAction) -> None:
@@ -110,53 +138,89 @@ def _run_pretrain_grasp(args: argparse.Namespace) -> None:
     _print_detector(pretrain_grasp(config, cameras=tuple(args.cameras)), out)
 
 
-def _run_train(args: argparse.Namespace) -> None:
-    from aloha_gpa.training import (
-        load_run_config,
-        make_grasp_config,
-        make_train_config,
-        pretrain_grasp,
-        train,
+def _check_train_args(args: argparse.Namespace) -> None:
+    if args.policy is None or args.data is None:
+        raise ValueError("train: --policy and --data are required (or --resume RUN)")
+    keyframe = args.policy in KEYFRAME_POLICY_NAMES
+    if not keyframe and len(args.data) != 1:
+        raise ValueError(f"--data: {args.policy} trains on one folder, got {len(args.data)}")
+    if not keyframe and args.tasks != ["all"]:
+        raise ValueError(f"--tasks: applies to the keyframe policies {list(KEYFRAME_POLICY_NAMES)}")
+
+
+def _keyframe_config(args: argparse.Namespace) -> TrainConfig:
+    from aloha_gpa.training import make_keyframe_train_config
+
+    _check_train_args(args)
+    tasks = None if args.tasks == ["all"] else args.tasks
+    out = args.out or Path("runs") / f"{args.policy}_{args.data[0].name}"
+    model = {"mixer": args.ram_mixer, "language": args.language, "clip_weights": args.clip_weights}
+    return make_keyframe_train_config(
+        args.policy,
+        args.data,
+        out,
+        tasks=tasks,
+        preset=args.preset,
+        model_overrides={k: v for k, v in model.items() if v is not None},
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        loader_workers=args.loader_workers,
+        bf16=args.bf16,
     )
+
+
+def _chunk_config(args: argparse.Namespace) -> TrainConfig:
+    from aloha_gpa.training import make_grasp_config, make_train_config, pretrain_grasp
+
+    _check_train_args(args)
+    args.data = args.data[0]
+    out = args.out or Path("runs") / f"{args.policy}_{args.data.name}"
+    model = {
+        "chunk_size": args.chunk_size,
+        "ram_mixer": args.ram_mixer,
+        "backbone_weights": args.backbone_weights,
+    }
+    config = make_train_config(
+        args.policy,
+        args.data,
+        out,
+        preset=args.preset,
+        cameras=tuple(args.cameras),
+        model_overrides={k: v for k, v in model.items() if v is not None},
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        lr_backbone=args.lr_backbone,
+        image_size=args.image_size,
+        seed=args.seed,
+        loader_workers=args.loader_workers,
+        bf16=args.bf16,
+        grasp_checkpoint=str(args.grasp_checkpoint) if args.grasp_checkpoint else None,
+    )
+    if args.pretrain_grasp and config.policy.startswith("gpa_") and config.grasp_checkpoint is None:
+        grasp_out = Path(config.out) / "grasp"
+        grasp = make_grasp_config(
+            config.data, grasp_out, preset=config.preset, image_size=config.image_size, seed=config.seed
+        )
+        _print_detector(pretrain_grasp(grasp, cameras=config.model.act.cameras), grasp_out)
+        config.grasp_checkpoint = str(grasp_out)
+    return config
+
+
+def _run_train(args: argparse.Namespace) -> None:
+    from aloha_gpa.training import load_run_config, train
 
     if args.resume is not None:
         config = load_run_config(args.resume)
         if args.steps is not None:
             config.steps = args.steps
         print(f"resuming {args.resume} ({config.policy}) up to step {config.steps}")
+    elif args.policy in KEYFRAME_POLICY_NAMES:
+        config = _keyframe_config(args)
     else:
-        if args.policy is None or args.data is None:
-            raise ValueError("train: --policy and --data are required (or --resume RUN)")
-        out = args.out or Path("runs") / f"{args.policy}_{args.data.name}"
-        model = {
-            "chunk_size": args.chunk_size,
-            "ram_mixer": args.ram_mixer,
-            "backbone_weights": args.backbone_weights,
-        }
-        config = make_train_config(
-            args.policy,
-            args.data,
-            out,
-            preset=args.preset,
-            cameras=tuple(args.cameras),
-            model_overrides={k: v for k, v in model.items() if v is not None},
-            steps=args.steps,
-            batch_size=args.batch_size,
-            lr=args.lr,
-            lr_backbone=args.lr_backbone,
-            image_size=args.image_size,
-            seed=args.seed,
-            loader_workers=args.loader_workers,
-            bf16=args.bf16,
-            grasp_checkpoint=str(args.grasp_checkpoint) if args.grasp_checkpoint else None,
-        )
-        if args.pretrain_grasp and config.policy.startswith("gpa_") and config.grasp_checkpoint is None:
-            grasp_out = Path(config.out) / "grasp"
-            grasp = make_grasp_config(
-                config.data, grasp_out, preset=config.preset, image_size=config.image_size, seed=config.seed
-            )
-            _print_detector(pretrain_grasp(grasp, cameras=config.model.act.cameras), grasp_out)
-            config.grasp_checkpoint = str(grasp_out)
+        config = _chunk_config(args)
     summary = train(config, resume=args.resume is not None)
     best = f"{summary.best_val_loss:.4f}" if summary.best_val_loss is not None else "-"
     print(

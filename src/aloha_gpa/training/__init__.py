@@ -1,8 +1,16 @@
 """Training: presets, the resumable (and DDP) trainer, grasp pretraining, checkpoints."""
 
-from aloha_gpa.training.checkpoint import CheckpointError, load_policy
-from aloha_gpa.training.config import PRESETS, GraspConfig, TrainConfig, make_grasp_config, make_train_config
+from aloha_gpa.training.checkpoint import CheckpointError
+from aloha_gpa.training.config import (
+    PRESETS,
+    GraspConfig,
+    TrainConfig,
+    make_grasp_config,
+    make_keyframe_train_config,
+    make_train_config,
+)
 from aloha_gpa.training.grasp import load_detector, pretrain_grasp
+from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import TrainSummary, load_run_config, train
 
 __all__ = [
@@ -15,6 +23,7 @@ __all__ = [
     "load_policy",
     "load_run_config",
     "make_grasp_config",
+    "make_keyframe_train_config",
     "make_train_config",
     "pretrain_grasp",
     "train",

@@ -10,13 +10,12 @@ A checkpoint is a folder:
   validation loss.
 
 A run folder keeps ``checkpoints/step_NNNNNNN``, ``checkpoints/last`` and ``checkpoints/best``.
-:func:`load_policy` takes a run folder (``best``, else ``last``) or one checkpoint folder.
+``training.loading.load_policy`` takes a run folder (``best``, else ``last``) or one checkpoint folder.
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 import os
 import shutil
@@ -31,8 +30,6 @@ from safetensors.torch import load_file, save_file
 from aloha_gpa.data.recordings import Recording
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.files import write_json
-from aloha_gpa.models import Normalizer, Policy, build_policy
-from aloha_gpa.models.gpa import GraspPoseDetector
 from aloha_gpa.training.config import TrainConfig
 
 MODEL_FILE = "model.safetensors"
@@ -106,7 +103,7 @@ class TrainerState:
     best_val_loss: float | None
 
 
-def run_metadata(config: TrainConfig, recording: Recording) -> dict[str, Any]:
+def run_metadata(config: TrainConfig, recording: Any) -> dict[str, Any]:
     """What a run folder's and a checkpoint's ``config.json`` say about the run."""
     return {"format_version": FORMAT_VERSION, "train": config.to_dict(), "recording": recording.to_dict()}
 
@@ -135,9 +132,9 @@ def upgrade_metadata(meta: dict[str, Any]) -> dict[str, Any]:
 
 def save_checkpoint(
     folder: Path,
-    policy: Policy,
+    policy: torch.nn.Module,
     config: TrainConfig,
-    recording: Recording,
+    recording: Any,
     step: int,
     trainer: TrainerState | None = None,
 ) -> Path:
@@ -218,52 +215,3 @@ def read_train_config(path: Path, meta: dict[str, Any]) -> TrainConfig:
         return TrainConfig.from_dict(meta["train"])
     except (TypeError, KeyError, ValueError) as error:
         raise CheckpointError(f"{path}: invalid training configuration ({error})") from None
-
-
-def load_policy(
-    path: str | os.PathLike, *, temporal_ensemble: float | None = None, bf16: bool | None = None
-) -> tuple[Policy, dict[str, Any]]:
-    """The trained policy of a run or checkpoint folder, in eval mode, and its metadata.
-
-    Args:
-        path: run folder or checkpoint folder.
-        temporal_ensemble: ACT's temporal-ensembling coefficient m (``None``: the action queue).
-        bf16: override the run's bf16 inference setting.
-
-    Returns:
-        (policy, info) where ``info`` holds ``env`` (the :class:`~aloha_gpa.envs.EnvConfig` the
-        training data was recorded in), ``cameras`` and ``image_size`` (what the policy sees:
-        its cameras, frames resized to this size), ``data`` (the data folder), ``policy``,
-        ``step`` and ``checkpoint``.
-    """
-    folder = resolve_checkpoint(path)
-    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
-    config = read_train_config(folder / CONFIG_FILE, meta)
-    recording = Recording.from_dict(meta["recording"])
-    inference = config.model.inference
-    config.model.inference = dataclasses.replace(
-        inference, temporal_ensemble=temporal_ensemble, bf16=inference.bf16 if bf16 is None else bf16
-    )
-    act = config.model.act
-    detector = None
-    if config.policy.startswith("gpa_"):  # its trunk's weights come with the policy's state_dict
-        detector = GraspPoseDetector(len(act.cameras))  # (the head, which knows the arms, is dropped)
-    normalizer = Normalizer.identity(act.state_size, act.action_size)
-    policy = build_policy(config.policy, config.model, normalizer, detector)
-    state = read_tensors(folder / MODEL_FILE)
-    missing, unexpected = policy.load_state_dict(state, strict=False)
-    if missing or unexpected:
-        raise CheckpointError(
-            f"{folder / MODEL_FILE}: does not match a {config.policy!r} policy "
-            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
-        )
-    info = {
-        "env": recording.env,
-        "cameras": tuple(act.cameras),
-        "image_size": tuple(config.image_size),
-        "data": str(recording.folder),
-        "policy": config.policy,
-        "step": meta["step"],
-        "checkpoint": str(folder),
-    }
-    return policy.eval(), info

@@ -2,21 +2,31 @@
 
 A preset fills every field; explicit overrides (CLI flags) win. Configurations round-trip
 through JSON (``to_dict`` / ``from_dict``) so a run folder says exactly how it was trained.
+Two policy families share ``TrainConfig``: the chunked-action policies of ALOHA (``model`` a
+``PolicyConfig``, ``data`` one folder) and the keyframe policies of the Panda suite (``model`` a
+``KeyframeConfig``, ``data`` task folders or their parent, ``tasks`` the tasks trained on).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from aloha_gpa.data.keyframe_recording import read_keyframe_recording
 from aloha_gpa.data.recordings import read_recording
 from aloha_gpa.models import POLICY_NAMES, ACTConfig, InferenceConfig, PolicyConfig
+from aloha_gpa.models.discrete.config import KeyframeConfig
+from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
 
 PRESETS = ("paper", "cpu", "smoke")
 """``paper``: ACT's hyper-parameters at 480x640, for a GPU. ``cpu``: a smaller model on 120x160
 images under bf16, about an hour on two cores. ``smoke``: a few seconds, for tests and the demo."""
 SCHEDULES = ("constant", "cosine")
+ALL_POLICY_NAMES = (*POLICY_NAMES, *KEYFRAME_POLICY_NAMES)
+"""The chunked-action policies (ALOHA) and the keyframe policies (Panda)."""
 
 _MODELS = {
     "paper": {"d_model": 512, "n_heads": 8, "dim_feedforward": 3200, "n_encoder_layers": 4,
@@ -44,6 +54,33 @@ _GRASP = {
 }
 
 
+_KEYFRAME_MODELS = {
+    "paper": {"resolution": 224, "patch_size": 14, "im_channels": 64, "d_model": 512, "n_heads": 8,
+              "depth": 8, "dim_feedforward": 2048, "language_width": 512, "max_tokens": 77,
+              "max_points": 65536},
+    "cpu": {"resolution": 64, "patch_size": 8, "im_channels": 32, "d_model": 128, "n_heads": 4,
+            "depth": 4, "dim_feedforward": 512, "language_width": 64, "max_tokens": 16,
+            "max_points": 8192, "mixer": "mamba2"},
+    "smoke": {"resolution": 16, "patch_size": 4, "im_channels": 8, "d_model": 16, "n_heads": 2,
+              "depth": 2, "dim_feedforward": 32, "language_width": 16, "max_tokens": 8,
+              "max_points": 512},
+}  # fmt: skip
+_KEYFRAME_TRAINING = {
+    "paper": {"steps": 80_000, "batch_size": 24, "lr": 1e-4, "schedule": "cosine", "warmup_steps": 2000,
+              "bf16": False, "val_every": 2000, "checkpoint_every": 10_000, "log_every": 50,
+              "loader_workers": 4, "val_batches": 50},
+    "cpu": {"steps": 6000, "batch_size": 8, "lr": 3e-4, "schedule": "cosine", "warmup_steps": 300,
+            "bf16": True, "val_every": 500, "checkpoint_every": 1000, "log_every": 25,
+            "loader_workers": 0, "val_batches": 10},
+    "smoke": {"steps": 4, "batch_size": 2, "lr": 1e-3, "schedule": "constant", "warmup_steps": 0,
+              "bf16": False, "val_every": 2, "checkpoint_every": 2, "log_every": 1,
+              "loader_workers": 0, "val_batches": 1},
+}  # fmt: skip
+"""Keyframe presets. ``paper``: RVT-2's sizes (224 px, d 512, 8 layers) and its 80 K steps, with
+AdamW instead of LAMB (lr for batch 24); ``cpu``: 64 px views and d 128, about 2 hours for the
+eight tasks on two cores (README); ``smoke``: seconds."""
+
+
 def _check_preset(preset: str) -> None:
     if preset not in PRESETS:
         raise ValueError(f"preset: unknown preset {preset!r}; allowed: {list(PRESETS)}")
@@ -60,10 +97,13 @@ class TrainConfig:
     """One policy training run.
 
     Attributes:
-        policy: one of ``act``, ``ram``, ``gpa_act``, ``gpa_ram``.
-        data: folder of recorded episodes (with the ``manifest.json`` of ``aloha-gpa generate``).
+        policy: one of ``act``, ``ram``, ``gpa_act``, ``gpa_ram`` (chunked actions, ALOHA) or
+            ``rvt2``, ``c2f_ram`` (keyframes, Panda).
+        data: folder of recorded episodes (with the ``manifest.json`` of ``aloha-gpa generate``);
+            keyframe policies: a tuple of task folders or parents of task folders.
         out: the run folder (checkpoints, metrics, plots).
-        model: the policy's architecture and inference settings.
+        model: the policy's architecture and inference settings (``PolicyConfig`` or
+            ``KeyframeConfig``).
         preset: the preset the other values came from (kept for the record).
         steps: optimiser steps in total (a resumed run continues up to this number).
         batch_size: items per step and process.
@@ -79,12 +119,13 @@ class TrainConfig:
         bf16: bf16 autocast for the forward pass (the scan and the loss stay fp32).
         loader_workers: DataLoader worker processes.
         grasp_checkpoint: pretrained detector folder (``gpa_*`` only).
+        tasks: the tasks trained on (keyframe policies; ``None``: every task in ``data``).
     """
 
     policy: str
-    data: str
+    data: str | tuple[str, ...]
     out: str
-    model: PolicyConfig
+    model: PolicyConfig | KeyframeConfig
     preset: str = "cpu"
     steps: int = 15_000
     batch_size: int = 8
@@ -104,10 +145,19 @@ class TrainConfig:
     bf16: bool = True
     loader_workers: int = 0
     grasp_checkpoint: str | None = None
+    tasks: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        if self.policy not in POLICY_NAMES:
-            raise ValueError(f"policy: unknown name {self.policy!r}; allowed: {list(POLICY_NAMES)}")
+        if self.policy not in ALL_POLICY_NAMES:
+            raise ValueError(f"policy: unknown name {self.policy!r}; allowed: {list(ALL_POLICY_NAMES)}")
+        expected = KeyframeConfig if self.is_keyframe else PolicyConfig
+        if not isinstance(self.model, expected):
+            raise ValueError(f"model: policy {self.policy!r} needs a {expected.__name__}")
+        if self.is_keyframe:
+            self.data = tuple(
+                str(folder) for folder in ([self.data] if isinstance(self.data, str) else self.data)
+            )
+            self.tasks = tuple(self.tasks) if self.tasks is not None else None
         _check_preset(self.preset)
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule: {self.schedule!r}; allowed: {list(SCHEDULES)}")
@@ -126,13 +176,21 @@ class TrainConfig:
                 f"image_size: expected (height, width) of at least 32 each, got {self.image_size}"
             )
 
+    @property
+    def is_keyframe(self) -> bool:
+        """Whether the policy predicts keyframes (Panda) rather than action chunks (ALOHA)."""
+        return self.policy in KEYFRAME_POLICY_NAMES
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         values = dict(values)
-        values["model"] = policy_config_from_dict(values["model"])
+        if values["policy"] in KEYFRAME_POLICY_NAMES:
+            values["model"] = KeyframeConfig.from_dict(values["model"])
+        else:
+            values["model"] = policy_config_from_dict(values["model"])
         return cls(**values)
 
 
@@ -178,6 +236,12 @@ def preset_training(preset: str) -> dict[str, Any]:
     return dict(_TRAINING[preset])
 
 
+def preset_keyframe_model(preset: str) -> dict[str, Any]:
+    """The keyframe policies' sizes of ``preset`` (resolution, widths, depth, points), a fresh copy."""
+    _check_preset(preset)
+    return dict(_KEYFRAME_MODELS[preset])
+
+
 def preset_model(preset: str, cameras: tuple[str, ...], state_size: int, action_size: int) -> ACTConfig:
     """The ACT hyper-parameters of ``preset`` for ``cameras`` and the data's state / action sizes."""
     _check_preset(preset)
@@ -216,3 +280,39 @@ def make_grasp_config(data: str, out: str, *, preset: str = "cpu", **overrides: 
     _check_preset(preset)
     values = {**_GRASP[preset], **{k: v for k, v in overrides.items() if v is not None}}
     return GraspConfig(data=str(data), out=str(out), preset=preset, **values)
+
+
+def make_keyframe_train_config(
+    policy: str,
+    data: Sequence[str | os.PathLike],
+    out: str | os.PathLike,
+    *,
+    tasks: Sequence[str] | None = None,
+    preset: str = "cpu",
+    model_overrides: dict[str, Any] | None = None,
+    **overrides: Any,
+) -> TrainConfig:
+    """A keyframe policy's :class:`TrainConfig` from ``preset``, ``overrides`` (fields of
+    TrainConfig) and ``model_overrides`` (fields of KeyframeConfig).
+
+    The cameras are the recording's; ``tasks`` restricts the tasks found in ``data``."""
+    _check_preset(preset)
+    recording = read_keyframe_recording(data, tasks)
+    model_values = {
+        "cameras": recording.env.cameras,
+        **preset_keyframe_model(preset),
+        **(model_overrides or {}),
+    }
+    model = KeyframeConfig(network=policy, **model_values)
+    training = {**_KEYFRAME_TRAINING[preset], **{k: v for k, v in overrides.items() if v is not None}}
+    return TrainConfig(
+        policy=policy,
+        data=tuple(str(folder) for folder in data),
+        out=str(out),
+        preset=preset,
+        model=model,
+        image_size=recording.env.image_size,
+        tasks=recording.tasks,
+        lr_backbone=training["lr"],
+        **training,
+    )

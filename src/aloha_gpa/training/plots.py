@@ -13,7 +13,9 @@ def read_metrics(path: str | os.PathLike) -> list[dict]:
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
-def plot_loss_curves(runs: Mapping[str, str | os.PathLike], out: str | os.PathLike) -> Path:
+def plot_loss_curves(
+    runs: Mapping[str, str | os.PathLike], out: str | os.PathLike, ylabel: str = "loss (L1 + KL)"
+) -> Path:
     """Training (solid) and validation (dashed, markers) loss of each named run, log scale."""
     import matplotlib
 
@@ -30,7 +32,7 @@ def plot_loss_curves(runs: Mapping[str, str | os.PathLike], out: str | os.PathLi
             axis.plot(*zip(*train, strict=True), color=colour, label=f"{name} train")
         if val:
             axis.plot(*zip(*val, strict=True), "o--", color=colour, label=f"{name} val")
-    axis.set(xlabel="step", ylabel="loss (L1 + KL)", yscale="log")
+    axis.set(xlabel="step", ylabel=ylabel, yscale="log")
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
     figure.tight_layout()

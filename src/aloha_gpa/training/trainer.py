@@ -1,4 +1,7 @@
-"""``train``: one policy on one data folder, resumable, single-process or DDP under ``torchrun``.
+"""``train``: one policy on its data, resumable, single-process or DDP under ``torchrun``.
+
+Both policy families train here (``training.families``: chunked-action policies on an ALOHA
+folder, keyframe policies on Panda task folders); the family supplies datasets and the policy.
 
 The run folder holds ``config.json`` (what was asked), ``metrics.jsonl`` (one line per logged
 step and per validation), ``loss_curve.png`` and ``checkpoints/`` (``step_NNNNNNN``, ``last``,
@@ -23,19 +26,10 @@ import torch
 import torch.distributed as dist
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
-from aloha_gpa.data import (
-    DemoDataset,
-    Recording,
-    episode_files,
-    normalization_stats,
-    read_recording,
-    split_episodes,
-)
 from aloha_gpa.files import write_json
-from aloha_gpa.models import Normalizer, Policy, build_policy
 from aloha_gpa.training.checkpoint import (
     CheckpointError,
     TrainerState,
@@ -48,7 +42,7 @@ from aloha_gpa.training.checkpoint import (
 )
 from aloha_gpa.training.config import TrainConfig
 from aloha_gpa.training.data import StepBatchSampler
-from aloha_gpa.training.grasp import load_detector
+from aloha_gpa.training.families import family_of
 from aloha_gpa.training.plots import plot_loss_curves
 
 RUN_CONFIG = "config.json"
@@ -60,7 +54,7 @@ class TrainSummary:
     """Where a run ended and how it went; ``policy`` is the trained policy (in train mode)."""
 
     run: Path
-    policy: Policy
+    policy: nn.Module
     step: int
     train_loss: float
     best_val_loss: float | None
@@ -100,7 +94,7 @@ def _decays(name: str, parameter: nn.Parameter) -> bool:
     return parameter.dim() >= 2 and not getattr(parameter, "_no_weight_decay", False) and "norm" not in name
 
 
-def make_optimizer(policy: Policy, config: TrainConfig) -> torch.optim.AdamW:
+def make_optimizer(policy: nn.Module, config: TrainConfig) -> torch.optim.AdamW:
     """AdamW with the ResNet trunk at ``lr_backbone`` and weight decay on matrices only."""
     groups: dict[tuple[bool, bool], list[nn.Parameter]] = {}
     for name, parameter in policy.network.named_parameters():
@@ -136,11 +130,15 @@ def make_schedule(optimizer: torch.optim.Optimizer, config: TrainConfig) -> torc
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
-    return {key: value.to(device, non_blocking=True) for key, value in batch.items()}
+def _to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    """Tensors moved to ``device``; other entries (a keyframe batch's descriptions) as they are."""
+    return {
+        key: value.to(device, non_blocking=True) if isinstance(value, torch.Tensor) else value
+        for key, value in batch.items()
+    }
 
 
-def _validation_batches(dataset: DemoDataset, config: TrainConfig) -> DataLoader:
+def _validation_batches(dataset: Dataset, config: TrainConfig) -> DataLoader:
     """A fixed, evenly spread subset of the validation items."""
     count = min(len(dataset), config.val_batches * config.batch_size)
     items = np.linspace(0, len(dataset) - 1, count).round().astype(int).tolist()
@@ -148,7 +146,7 @@ def _validation_batches(dataset: DemoDataset, config: TrainConfig) -> DataLoader
 
 
 @torch.no_grad()
-def validation_loss(policy: Policy, loader: DataLoader, device: torch.device, seed: int) -> float:
+def validation_loss(policy: nn.Module, loader: DataLoader, device: torch.device, seed: int) -> float:
     """Mean loss over the fixed validation batches, with its own RNG (training's is untouched)."""
     was_training = policy.training
     policy.eval()
@@ -185,10 +183,10 @@ class _Run:
     """Everything a training run holds while it trains (see :func:`train`)."""
 
     config: TrainConfig
-    recording: Recording
+    recording: Any  # the family's data description (Recording / KeyframeRecording)
     dist: _Distributed
     folder: Path
-    policy: Policy
+    policy: nn.Module
     model: nn.Module  # the policy, or its DDP wrapper
     optimizer: torch.optim.Optimizer
     schedule: torch.optim.lr_scheduler.LambdaLR
@@ -246,48 +244,28 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
     )
 
 
-def _recording(config: TrainConfig, resume: bool) -> Recording:
-    """The data's recording; checks that the run folder fits the request."""
-    folder = Path(config.out)
+def _recording(config: TrainConfig, resume: bool) -> Any:
+    """The data's description (its family's); checks that the run folder fits the request."""
+    folder, family = Path(config.out), family_of(config)
     if resume:
         path = check_resumable(folder) / RUN_CONFIG
-        return Recording.from_dict(read_metadata(path)["recording"])
+        return family.recording_from_dict(read_metadata(path)["recording"])
     if (folder / "checkpoints").exists():
         raise ValueError(
             f"{folder}: already holds a training run; pass --resume {folder} or choose another --out"
         )
-    return read_recording(config.data)
-
-
-def _datasets(config: TrainConfig, recording: Recording) -> tuple[DemoDataset, DemoDataset, Normalizer]:
-    """Train and validation sets (split by episode, seeded) and the normaliser of the train set."""
-    cameras = config.model.act.cameras
-    missing = [c for c in cameras if c not in recording.env.cameras]
-    if missing:
-        raise ValueError(
-            f"cameras: {missing} not recorded in {config.data} (has {list(recording.env.cameras)})"
-        )
-    train_files, val_files = split_episodes(
-        episode_files(config.data, minimum=2), val_fraction=config.val_fraction, seed=config.seed
-    )
-    chunk = config.model.act.chunk_size
-    train_set = DemoDataset(train_files, chunk_size=chunk, cameras=cameras, image_size=config.image_size)
-    val_set = DemoDataset(val_files, chunk_size=chunk, cameras=cameras, image_size=config.image_size)
-    return train_set, val_set, Normalizer.from_stats(normalization_stats(train_files))
+    return family.read_recording(config)
 
 
 def _set_up(config: TrainConfig, resume: bool) -> _Run:
     """Data, policy, optimiser and schedule (restored when resuming), loaders and metrics file."""
     recording = _recording(config, resume)
     env = _setup_distributed()
-    folder = Path(config.out)
-    train_set, val_set, normalizer = _datasets(config, recording)
+    folder, family = Path(config.out), family_of(config)
+    data = family.datasets(config, recording)
+    train_set, val_set = data.train, data.val
     torch.manual_seed(config.seed)
-    detector = None
-    if config.policy.startswith("gpa_"):
-        cameras = config.model.act.cameras
-        detector = load_detector(config.grasp_checkpoint, cameras=cameras, image_size=config.image_size)
-    policy = build_policy(config.policy, config.model, normalizer, detector).to(env.device)
+    policy = family.build(config, data).to(env.device)
     optimizer = make_optimizer(policy, config)
     schedule = make_schedule(optimizer, config)
     step, best_val = _restore(folder, policy, optimizer, schedule) if resume else (0, None)
@@ -335,7 +313,7 @@ def _set_up(config: TrainConfig, resume: bool) -> _Run:
 
 def _restore(
     folder: Path,
-    policy: Policy,
+    policy: nn.Module,
     optimizer: torch.optim.Optimizer,
     schedule: torch.optim.lr_scheduler.LambdaLR,
 ) -> tuple[int, float | None]:
@@ -376,7 +354,8 @@ def _save_progress(run: _Run) -> None:
     if run.step % run.config.checkpoint_every == 0:
         _checkpoint(run, f"step_{run.step:07d}")
     _checkpoint(run, "last")
-    plot_loss_curves({run.config.policy: run.folder / METRICS}, run.folder / "loss_curve.png")
+    label = family_of(run.config).loss_label
+    plot_loss_curves({run.config.policy: run.folder / METRICS}, run.folder / "loss_curve.png", label)
 
 
 def _checkpoint(run: _Run, name: str, resumable: bool = True) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from aloha_gpa.data.rotation_bins import (
+from aloha_gpa.rotation_bins import (
     bins_to_quaternion,
     canonical_quaternion,
     num_bins,

@@ -1,0 +1,212 @@
+"""The first discrete comparison: ``rvt2`` vs ``c2f_ram`` trained on the eight Panda tasks.
+
+One command records the demos (``--demos`` per task), trains both keyframe policies multi-task
+with one preset, evaluates each run's last checkpoint (RVT evaluates the final model) on
+``--episodes`` per task, times one keyframe prediction of each, and writes
+``benchmarks/results/keyframe_compare.json`` and ``keyframe_compare.png`` (success per task with
+95% intervals, the training curves, the latency). Everything resumes: recordings and training
+runs continue where they stopped, and a finished evaluation is never redone.
+
+    python benchmarks/keyframe_compare.py --root RUNS [--demos 20] [--episodes 50]
+        [--policies rvt2 c2f_ram] [--preset cpu] [--steps N] [--jobs 2] [--stage data|...|table]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from aloha_gpa.envs import SUITES
+from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
+from aloha_gpa.files import write_json
+from aloha_gpa.training.config import preset_keyframe_model
+from common import RESULTS_DIR, in_parallel, machine, run_command, trained_step
+
+TASKS = SUITES["panda"].tasks
+POLICIES = ("rvt2", "c2f_ram")
+STAGES = ("data", "train", "eval", "fps", "table")
+EVAL_SEED = 1000
+"""Episode ``i`` of a task uses seed ``EVAL_SEED + i``; the demos use seeds from 0."""
+
+
+def record(root: Path, tasks: list[str], demos: int, jobs: int) -> None:
+    """``aloha-gpa generate`` per task (resumes a partial folder)."""
+
+    def one(task: str, threads: int) -> None:
+        argv = ["generate", "--task", task, "--episodes", str(demos), "--out", str(root / "data" / task)]
+        run_command([*argv, "--fast-render"], threads, root / "logs" / f"generate_{task}.log")
+
+    in_parallel(one, tasks, jobs)
+
+
+def train(root: Path, args: argparse.Namespace) -> None:
+    """Train (or resume) every policy multi-task, side by side."""
+
+    def one(policy: str, threads: int) -> None:
+        run, log = root / "runs" / policy, root / "logs" / f"train_{policy}.log"
+        steps = ["--steps", str(args.steps)] if args.steps else []
+        if trained_step(run) > 0:
+            run_command(["train", "--resume", str(run), *steps], threads, log)
+            return
+        argv = ["train", "--policy", policy, "--data", str(root / "data"), "--tasks", *args.tasks]
+        run_command([*argv, "--preset", args.preset, "--out", str(run), *steps], threads, log)
+
+    in_parallel(one, list(args.policies), args.jobs)
+
+
+def evaluation_folder(root: Path, policy: str, episodes: int) -> Path:
+    return root / "evals" / f"{policy}_last_{episodes}ep"
+
+
+def evaluate(root: Path, args: argparse.Namespace) -> None:
+    """Evaluate every run's last checkpoint (skipped when its eval_info.json exists)."""
+
+    def one(policy: str, threads: int) -> None:
+        out = evaluation_folder(root, policy, args.episodes)
+        if (out / "eval_info.json").is_file():
+            return
+        checkpoint = root / "runs" / policy / "checkpoints" / "last"
+        argv = ["eval", "--checkpoint", str(checkpoint), "--tasks", *args.tasks]
+        argv += ["--episodes", str(args.episodes), "--seed", str(EVAL_SEED), "--out", str(out)]
+        run_command(argv, threads, root / "logs" / f"eval_{policy}.log")
+
+    in_parallel(one, list(args.policies), args.jobs)
+
+
+def read_curve(run: Path) -> dict[str, list]:
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line]
+    train = [(r["step"], r["loss"]) for r in records if "loss" in r]
+    val = [(r["step"], r["val_loss"]) for r in records if "val_loss" in r]
+    seconds = [r["time_s"] for r in records if "time_s" in r]
+    return {"train": train, "val": val, "seconds": seconds[-1] if seconds else None}
+
+
+def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str, Any]:
+    """Per policy: the per-task rates and their mean, the curve, the step time, the latency."""
+    rows = {}
+    for policy in args.policies:
+        run = root / "runs" / policy
+        config = json.loads((run / "config.json").read_text())["train"]
+        curve = read_curve(run)
+        steps = trained_step(run)
+        info = evaluation_folder(root, policy, args.episodes) / "eval_info.json"
+        summary = json.loads(info.read_text())["summary"] if info.is_file() else None
+        rows[policy] = {
+            "steps": steps,
+            "batch_size": config["batch_size"],
+            "seconds_per_step": curve["seconds"] / steps if curve["seconds"] and steps else None,
+            "curve": curve,
+            "evaluation": summary,
+        }
+    return {
+        "machine": machine(),
+        "preset": args.preset,
+        "sizes": preset_keyframe_model(args.preset),
+        "demos_per_task": args.demos,
+        "episodes_per_task": args.episodes,
+        "first_seed": EVAL_SEED,
+        "policies": rows,
+        "latency": latency,
+    }
+
+
+def print_table(payload: dict[str, Any]) -> None:
+    policies = [p for p, row in payload["policies"].items() if row["evaluation"]]
+    if not policies:
+        print("no evaluation yet")
+        return
+    print(f"{'task':<30}" + "".join(f"{p:>26}" for p in policies))
+    for task in payload["policies"][policies[0]]["evaluation"]["tasks"]:
+        cells = []
+        for policy in policies:
+            rate = payload["policies"][policy]["evaluation"]["tasks"][task]
+            low, high = rate["ci95"]
+            cells.append(
+                f"{rate['successes']:>3}/{rate['episodes']} {rate['rate']:4.0%} [{low:3.0%}-{high:3.0%}]"
+            )
+        print(f"{task:<30}" + "".join(f"{cell:>26}" for cell in cells))
+    means = [f"{payload['policies'][p]['evaluation']['average_rate']:.1%}" for p in policies]
+    print(f"{'average (mean of tasks)':<30}" + "".join(f"{m:>26}" for m in means))
+
+
+def plot(payload: dict[str, Any], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    figure, (rates, curves) = plt.subplots(1, 2, figsize=(13, 4.5))
+    evaluated = {p: row for p, row in payload["policies"].items() if row["evaluation"]}
+    width = 0.8 / max(1, len(evaluated))
+    for index, (policy, row) in enumerate(evaluated.items()):
+        tasks = list(row["evaluation"]["tasks"])
+        values = [row["evaluation"]["tasks"][t] for t in tasks]
+        x = [i + index * width for i in range(len(tasks))]
+        heights = [v["rate"] for v in values]
+        errors = [[v["rate"] - v["ci95"][0] for v in values], [v["ci95"][1] - v["rate"] for v in values]]
+        rates.bar(x, heights, width, yerr=errors, capsize=2, label=policy)
+        rates.set_xticks(
+            [i + width * (len(evaluated) - 1) / 2 for i in range(len(tasks))], tasks, rotation=35
+        )
+    rates.set(ylabel="success (95% Wilson)", ylim=(0, 1), title="success per task")
+    rates.legend()
+    for index, (policy, row) in enumerate(payload["policies"].items()):
+        if row["curve"]["train"]:
+            curves.plot(*zip(*row["curve"]["train"], strict=True), color=f"C{index}", label=f"{policy} train")
+        if row["curve"]["val"]:
+            curves.plot(
+                *zip(*row["curve"]["val"], strict=True), "o--", color=f"C{index}", label=f"{policy} val"
+            )
+    curves.set(
+        xlabel="step", ylabel="loss (heatmap CE x 6 views + rotation, gripper, collision)", title="training"
+    )
+    curves.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(out, dpi=100)
+    plt.close(figure)
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--root", type=Path, required=True, help="folder for data, runs and evaluations")
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), help="Panda tasks (default: all eight)")
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--demos", type=int, default=20, help="demos per task (default: 20)")
+    parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per task (default: 50)")
+    parser.add_argument("--preset", default="cpu", help="training preset (default: cpu)")
+    parser.add_argument("--steps", type=int, help="training steps (default: the preset's)")
+    parser.add_argument("--jobs", type=int, default=2, help="runs side by side (default: 2)")
+    parser.add_argument("--iterations", type=int, default=10, help="timed predictions per latency row")
+    parser.add_argument("--stage", choices=STAGES, help="run only this stage (default: all, in order)")
+    parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="where keyframe_compare.* go")
+    args = parser.parse_args(argv)
+    root = args.root
+    stages = STAGES if args.stage is None else (args.stage,)
+    if "data" in stages:
+        record(root, args.tasks, args.demos, args.jobs)
+    if "train" in stages:
+        train(root, args)
+    if "eval" in stages:
+        evaluate(root, args)
+    latency_file = root / "latency.json"
+    if "fps" in stages:
+        rows = keyframe_fps_rows(list(args.policies), presets=("cpu", "paper"), iterations=args.iterations)
+        latency_file.write_text(json.dumps(rows, indent=2))
+    payload = {}
+    if "table" in stages:
+        latency = json.loads(latency_file.read_text()) if latency_file.is_file() else []
+        payload = table(root, args, latency)
+        args.results.mkdir(parents=True, exist_ok=True)
+        write_json(args.results / "keyframe_compare.json", payload)
+        plot(payload, args.results / "keyframe_compare.png")
+        print_table(payload)
+    return payload
+
+
+if __name__ == "__main__":
+    main()

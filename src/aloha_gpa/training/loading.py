@@ -1,0 +1,68 @@
+"""``load_policy``: a trained policy of either family from a run or checkpoint folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+from torch import nn
+
+from aloha_gpa.training.checkpoint import (
+    CONFIG_FILE,
+    MODEL_FILE,
+    CheckpointError,
+    read_metadata,
+    read_tensors,
+    read_train_config,
+    resolve_checkpoint,
+)
+from aloha_gpa.training.families import family_of
+
+
+def load_policy(
+    path: str | os.PathLike, *, temporal_ensemble: float | None = None, bf16: bool | None = None
+) -> tuple[nn.Module, dict[str, Any]]:
+    """The trained policy of a run or checkpoint folder, in eval mode, and its metadata.
+
+    Args:
+        path: run folder or checkpoint folder.
+        temporal_ensemble: ACT's temporal-ensembling coefficient m (``None``: the action queue);
+            chunked-action policies only.
+        bf16: override the run's bf16 inference setting.
+
+    Returns:
+        (policy, info) where ``info`` holds ``family`` (``chunk`` or ``keyframe``), ``env`` (the
+        :class:`~aloha_gpa.envs.EnvConfig` the training data was recorded in), ``cameras`` and
+        ``image_size`` (what the policy sees), ``data`` (the data folder(s)), ``policy``, ``step``
+        and ``checkpoint``; a keyframe policy's also ``tasks``.
+    """
+    folder = resolve_checkpoint(path)
+    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
+    config = read_train_config(folder / CONFIG_FILE, meta)
+    family = family_of(config)
+    if config.is_keyframe:
+        if temporal_ensemble is not None:
+            raise ValueError(f"temporal_ensemble: {config.policy!r} predicts keyframes, not action chunks")
+        config.bf16 = config.bf16 if bf16 is None else bf16
+    else:
+        inference = config.model.inference
+        config.model.inference = dataclasses.replace(
+            inference, temporal_ensemble=temporal_ensemble, bf16=inference.bf16 if bf16 is None else bf16
+        )
+    policy = family.rebuild(config)
+    missing, unexpected = policy.load_state_dict(read_tensors(folder / MODEL_FILE), strict=False)
+    if missing or unexpected:
+        raise CheckpointError(
+            f"{folder / MODEL_FILE}: does not match a {config.policy!r} policy "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+        )
+    recording = family.recording_from_dict(meta["recording"])
+    info = {
+        "family": family.name,
+        **family.info(config, recording),
+        "policy": config.policy,
+        "step": meta["step"],
+        "checkpoint": str(folder),
+    }
+    return policy.eval(), info

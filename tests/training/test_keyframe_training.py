@@ -1,0 +1,122 @@
+"""Keyframe policies through the shared trainer and CLI: run folders, round trip, exact resume, eval."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import default_collate
+
+from aloha_gpa.cli import main
+from aloha_gpa.training import load_policy, load_run_config, make_keyframe_train_config, train
+from aloha_gpa.training.families import KEYFRAME
+
+torch.set_num_threads(1)
+
+
+def smoke_config(data, out, policy="rvt2", **overrides):
+    return make_keyframe_train_config(policy, [data], out, preset="smoke", **overrides)
+
+
+@pytest.fixture(scope="module")
+def trained_run(keyframe_tasks, tmp_path_factory):
+    out = tmp_path_factory.mktemp("keyframe_run") / "run"
+    summary = train(smoke_config(keyframe_tasks, out, policy="c2f_ram"), show_progress=False)
+    return out, summary
+
+
+def test_run_folder_and_checkpoint_round_trip(trained_run):
+    run, summary = trained_run
+    assert summary.step == 4
+    assert {p.name for p in (run / "checkpoints").iterdir()} >= {"best", "last", "step_0000004"}
+    assert (run / "loss_curve.png").is_file()
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert {"coarse_heatmap", "fine_heatmap", "rotation", "gripper", "collision"} <= set(records[0])
+    policy, info = load_policy(run / "checkpoints" / "last")
+    assert info["family"] == "keyframe" and info["policy"] == "c2f_ram"
+    assert info["tasks"] == ("meat_off_grill", "push_buttons") and info["cameras"] == ("front", "wrist")
+    config = load_run_config(run)
+    dataset = KEYFRAME.datasets(config, KEYFRAME.read_recording(config)).val
+    batch = default_collate([dataset[0], dataset[1]])
+    trained = summary.policy.eval().predict(batch)
+    loaded = policy.predict(batch)
+    assert np.array_equal(trained.actions(), loaded.actions())
+    assert torch.equal(trained.fine_heatmaps, loaded.fine_heatmaps)
+
+
+def test_resume_continues_exactly(keyframe_tasks, tmp_path):
+    straight = train(smoke_config(keyframe_tasks, tmp_path / "straight"), show_progress=False)
+    train(smoke_config(keyframe_tasks, tmp_path / "split", steps=2), show_progress=False)
+    config = load_run_config(tmp_path / "split")
+    config.steps = 4
+    resumed = train(config, resume=True, show_progress=False)
+    assert resumed.step == 4
+
+    def losses(run):
+        lines = (run / "metrics.jsonl").read_text().splitlines()
+        return [(r["step"], r.get("loss"), r.get("val_loss")) for r in map(json.loads, lines)]
+
+    assert losses(tmp_path / "split") == losses(tmp_path / "straight")
+    assert resumed.train_loss == straight.train_loss
+
+
+def test_cli_train_and_eval_a_smoke_checkpoint(keyframe_tasks, tmp_path, capsys):
+    run, out = tmp_path / "run", tmp_path / "eval"
+    argv = ["train", "--policy", "rvt2", "--data", str(keyframe_tasks), "--tasks", "all"]
+    assert main([*argv, "--preset", "smoke", "--out", str(run)]) == 0
+    argv = ["eval", "--checkpoint", str(run), "--tasks", "push_buttons", "--episodes", "2", "--out", str(out)]
+    assert main(argv) == 0, capsys.readouterr().err
+    info = json.loads((out / "eval_info.json").read_text())
+    assert list(info["summary"]["tasks"]) == ["push_buttons"]
+    assert [(e["seed"], e["variation"]) for e in info["episodes"]] == [(1000, 0), (1001, 1)]
+    assert all(1 <= e["keyframes"] <= 25 for e in info["episodes"])
+    assert "average (mean of tasks)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--tasks", "nonsense"], "--tasks: unknown Panda task(s) ['nonsense']"),
+        (["--tasks", "close_jar"], "--tasks: ['close_jar'] not trained on; the checkpoint knows"),
+        (["--task", "insertion"], "--task: not for a keyframe policy (c2f_ram); use --tasks"),
+        (["--temporal-ensemble", "0.01"], "temporal_ensemble: 'c2f_ram' predicts keyframes"),
+    ],
+)
+def test_eval_errors_of_a_keyframe_checkpoint_are_one_line(trained_run, capsys, arguments, message):
+    run, _ = trained_run
+    assert main(["eval", "--checkpoint", str(run), *arguments]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"aloha-gpa: error: {message}") and err.count("\n") == 1
+
+
+def test_eval_of_an_aloha_checkpoint_rejects_tasks(data_folder, tmp_path, capsys):
+    run = tmp_path / "act"
+    assert main(["train", "--policy", "act", "--data", str(data_folder), "--preset", "smoke",
+                 "--steps", "2", "--out", str(run)]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", str(run), "--tasks", "open_drawer"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("aloha-gpa: error: --tasks: applies to keyframe policies;") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["--policy", "act", "--tasks", "open_drawer"], "--tasks: applies to the keyframe policies"),
+        (["--policy", "rvt2", "--tasks", "close_jar"], "tasks: no episodes of ['close_jar']"),
+    ],
+)
+def test_train_errors_are_one_line(keyframe_tasks, tmp_path, capsys, arguments, message):
+    argv = [
+        "train",
+        *arguments,
+        "--data",
+        str(keyframe_tasks),
+        "--preset",
+        "smoke",
+        "--out",
+        str(tmp_path / "r"),
+    ]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"aloha-gpa: error: {message}") and err.count("\n") == 1
