@@ -1,20 +1,23 @@
-"""The first discrete comparison: ``rvt2`` vs ``c2f_ram`` trained on the eight Panda tasks.
+"""The discrete comparison: ``rvt2``, ``c2f_ram``, ``c_ram``, ``gpa_rvt2``, ``gpa_c2f_ram`` on the
+eight Panda tasks.
 
-One command records the demos (``--demos`` per task), trains both keyframe policies multi-task
-with one preset, evaluates each run's last checkpoint (RVT evaluates the final model) on
-``--episodes`` per task, times one keyframe prediction of each, and writes
+One command records the demos (``--demos`` per task), pretrains one keyframe grasp detector (for
+the ``gpa_*`` policies), trains the keyframe policies multi-task with one preset, evaluates each
+run's last checkpoint (RVT evaluates the final model) on ``--episodes`` per task, times one
+keyframe prediction of each, and writes
 ``benchmarks/results/keyframe_compare.json`` and ``keyframe_compare.png`` (success per task with
 95% intervals, the training curves, the latency). Everything resumes: recordings and training
 runs continue where they stopped, and a finished evaluation is never redone.
 
     python benchmarks/keyframe_compare.py --root RUNS [--demos 20] [--episodes 50]
-        [--policies rvt2 c2f_ram] [--preset cpu] [--steps N] [--jobs 2] [--stage data|...|table]
+        [--policies rvt2 c2f_ram ...] [--preset cpu] [--steps N] [--jobs 2] [--stage data|...|table]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +28,8 @@ from aloha_gpa.training.config import preset_keyframe_model
 from common import RESULTS_DIR, in_parallel, machine, run_command, trained_step
 
 TASKS = SUITES["panda"].tasks
-POLICIES = ("rvt2", "c2f_ram")
-STAGES = ("data", "train", "eval", "fps", "table")
+POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
+STAGES = ("data", "grasp", "train", "eval", "fps", "table")
 EVAL_SEED = 1000
 """Episode ``i`` of a task uses seed ``EVAL_SEED + i``; the demos use seeds from 0."""
 
@@ -41,6 +44,21 @@ def record(root: Path, tasks: list[str], demos: int, jobs: int) -> None:
     in_parallel(one, tasks, jobs)
 
 
+def detector_folder(root: Path) -> Path:
+    return root / "grasp"
+
+
+def pretrain(root: Path, args: argparse.Namespace) -> None:
+    """The keyframe grasp detector of the gpa_* policies (skipped when it exists)."""
+    if not any(policy.startswith("gpa_") for policy in args.policies):
+        return
+    out = detector_folder(root)
+    if (out / "model.safetensors").is_file():
+        return
+    argv = ["pretrain-grasp", "--data", str(root / "data"), "--tasks", *args.tasks, "--preset", args.preset]
+    run_command([*argv, "--out", str(out)], os.cpu_count() or 1, root / "logs" / "pretrain_grasp.log")
+
+
 def train(root: Path, args: argparse.Namespace) -> None:
     """Train (or resume) every policy multi-task, side by side."""
 
@@ -51,6 +69,8 @@ def train(root: Path, args: argparse.Namespace) -> None:
             run_command(["train", "--resume", str(run), *steps], threads, log)
             return
         argv = ["train", "--policy", policy, "--data", str(root / "data"), "--tasks", *args.tasks]
+        if policy.startswith("gpa_"):
+            argv += ["--grasp-checkpoint", str(detector_folder(root))]
         run_command([*argv, "--preset", args.preset, "--out", str(run), *steps], threads, log)
 
     in_parallel(one, list(args.policies), args.jobs)
@@ -88,6 +108,8 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
     rows = {}
     for policy in args.policies:
         run = root / "runs" / policy
+        if not (run / "config.json").is_file():
+            continue
         config = json.loads((run / "config.json").read_text())["train"]
         curve = read_curve(run)
         steps = trained_step(run)
@@ -108,8 +130,14 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
         "episodes_per_task": args.episodes,
         "first_seed": EVAL_SEED,
         "policies": rows,
+        "detector": _detector_validation(root),
         "latency": latency,
     }
+
+
+def _detector_validation(root: Path) -> dict[str, Any] | None:
+    meta = detector_folder(root) / "config.json"
+    return json.loads(meta.read_text())["validation"] if meta.is_file() else None
 
 
 def print_table(payload: dict[str, Any]) -> None:
@@ -160,7 +188,9 @@ def plot(payload: dict[str, Any], out: Path) -> Path:
                 *zip(*row["curve"]["val"], strict=True), "o--", color=f"C{index}", label=f"{policy} val"
             )
     curves.set(
-        xlabel="step", ylabel="loss (heatmap CE x 6 views + rotation, gripper, collision)", title="training"
+        xlabel="step",
+        ylabel="loss (heatmap CE per stage + rotation, gripper, collision CE)",
+        title="training",
     )
     curves.legend(fontsize=8)
     figure.tight_layout()
@@ -189,6 +219,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     stages = STAGES if args.stage is None else (args.stage,)
     if "data" in stages:
         record(root, args.tasks, args.demos, args.jobs)
+    if "grasp" in stages:
+        pretrain(root, args)
     if "train" in stages:
         train(root, args)
     if "eval" in stages:

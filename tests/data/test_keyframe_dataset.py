@@ -165,6 +165,7 @@ def test_default_collate_batches_items(dataset):
         "quaternion": (2, 4),
         "gripper_open": (2,),
         "ignore_collisions": (2,),
+        "pending": (2,),
         "task": (2,),
     }
     assert batch["task"].tolist() == [0, 1]

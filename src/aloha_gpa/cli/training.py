@@ -97,7 +97,16 @@ def _add_pretrain_grasp(commands: argparse._SubParsersAction) -> None:
     grasp = commands.add_parser(
         "pretrain-grasp", help="pretrain the GPA grasp-pose detector", formatter_class=HelpFormatter
     )
-    grasp.add_argument("--data", type=Path, required=True, help="folder of episodes (required)")
+    grasp.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="folder of episodes (required); Panda: task folders or their parent (a keyframe detector)",
+    )
+    grasp.add_argument(
+        "--tasks", nargs="+", default=["all"], metavar="TASK", help="Panda data: tasks to use, or all"
+    )
     grasp.add_argument("--preset", choices=PRESETS, default="cpu", help="image size and schedule")
     grasp.add_argument("--out", type=Path, help="detector folder (default: runs/grasp_<data folder>)")
     grasp.add_argument("--steps", type=int, help=f"optimiser steps {PRESET_DEFAULT}")
@@ -122,9 +131,57 @@ def _print_detector(meta: dict, out: Path) -> None:
     print(f"detector: {out}")
 
 
+def _is_keyframe_data(folders: list[Path]) -> bool:
+    from aloha_gpa.data.keyframe_dataset import keyframe_files
+
+    try:
+        return bool(keyframe_files(folders))
+    except ValueError:
+        return False
+
+
+def _print_keyframe_detector(meta: dict, out: Path) -> None:
+    errors = meta["validation"]
+
+    def number(value: float | None, unit: str) -> str:
+        return "-" if value is None else f"{value:.1f} {unit}"
+
+    print(
+        f"keyframe grasp detector: {meta['train_items']} train / {meta['val_items']} val items; validation "
+        f"position error {number(errors['position_error_mm'], 'mm')}, rotation error "
+        f"{number(errors['rotation_error_deg'], 'deg')} ({errors['pending_samples']} with a grasp pending), "
+        f"pending accuracy {errors['pending_accuracy']:.1%}"
+    )
+    for task, values in errors["tasks"].items():
+        print(
+            f"  {task:<30} position {number(values['position_error_mm'], 'mm'):>10}  rotation "
+            f"{number(values['rotation_error_deg'], 'deg'):>9}  pending {values['pending_accuracy']:.0%}"
+        )
+    print(f"detector: {out}")
+
+
+def _pretrain_keyframe_grasp(args: argparse.Namespace, out: Path, **schedule: int | None) -> Path:
+    """Pretrain a keyframe detector on ``args.data`` / ``args.tasks`` with ``args.preset``."""
+    from aloha_gpa.training.keyframe_grasp import make_keyframe_grasp_config, pretrain_keyframe_grasp
+
+    tasks = None if args.tasks == ["all"] else args.tasks
+    config = make_keyframe_grasp_config(
+        args.data, out, tasks=tasks, preset=args.preset, seed=args.seed, **schedule
+    )
+    _print_keyframe_detector(pretrain_keyframe_grasp(config), out)
+    return out
+
+
 def _run_pretrain_grasp(args: argparse.Namespace) -> None:
     from aloha_gpa.training import make_grasp_config, pretrain_grasp
 
+    if _is_keyframe_data(args.data):
+        out = args.out or Path("runs") / f"grasp_{args.data[0].name}"
+        _pretrain_keyframe_grasp(args, out, steps=args.steps, batch_size=args.batch_size)
+        return
+    if len(args.data) != 1 or args.tasks != ["all"]:
+        raise ValueError("pretrain-grasp: ALOHA data is one folder (--tasks applies to Panda data)")
+    args.data = args.data[0]
     out = args.out or Path("runs") / f"grasp_{args.data.name}"
     config = make_grasp_config(
         args.data,
@@ -155,6 +212,9 @@ def _keyframe_config(args: argparse.Namespace) -> TrainConfig:
     tasks = None if args.tasks == ["all"] else args.tasks
     out = args.out or Path("runs") / f"{args.policy}_{args.data[0].name}"
     model = {"mixer": args.ram_mixer, "language": args.language, "clip_weights": args.clip_weights}
+    grasp = str(args.grasp_checkpoint) if args.grasp_checkpoint else None
+    if args.pretrain_grasp and args.policy.startswith("gpa_") and grasp is None:
+        grasp = str(_pretrain_keyframe_grasp(args, Path(out) / "grasp"))  # the preset's schedule
     return make_keyframe_train_config(
         args.policy,
         args.data,
@@ -168,6 +228,7 @@ def _keyframe_config(args: argparse.Namespace) -> TrainConfig:
         seed=args.seed,
         loader_workers=args.loader_workers,
         bf16=args.bf16,
+        grasp_checkpoint=grasp,
     )
 
 

@@ -9,7 +9,7 @@ trainer's seeded uniform permutation over ``range(len(dataset))`` stays the only
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -19,6 +19,7 @@ import torch
 from torch.utils.data import Dataset
 
 from aloha_gpa.data import schema
+from aloha_gpa.data.dataset import split_episodes
 from aloha_gpa.data.episode import EpisodeFormatError
 from aloha_gpa.data.keyframe_episode import KeyframeEpisode, is_keyframe_file, read_keyframe_episode
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
@@ -33,19 +34,42 @@ class KeyframeItem(NamedTuple):
     keyframe: int
 
 
-def keyframe_pairs(episode: KeyframeEpisode, every: int = 10) -> list[tuple[int, int]]:
-    """The (input step, target keyframe index) pairs of one episode, sorted.
-
-    Inputs are frame 0, every keyframe step and every ``every``-th frame, kept only where images
-    were recorded (``episode.image_steps``); each input is paired with every keyframe whose step is
-    after it.
-    """
+def input_steps(episode: KeyframeEpisode, every: int = 10) -> list[int]:
+    """Frame 0, every keyframe step and every ``every``-th frame, where images were recorded."""
     if every < 1:
         raise ValueError(f"every: expected >= 1, got {every}")
+    candidates = {0, *episode.keyframe_steps.tolist(), *range(0, len(episode), every)}
+    return sorted(candidates & set(episode.image_steps.tolist()))
+
+
+def keyframe_pairs(episode: KeyframeEpisode, every: int = 10) -> list[tuple[int, int]]:
+    """The (input step, target keyframe index) pairs of one episode, sorted: every input
+    (:func:`input_steps`) with every keyframe whose step is after it (RVT / PerAct)."""
     steps = episode.keyframe_steps.tolist()
-    candidates = {0, *steps, *range(0, len(episode), every)}
-    inputs = sorted(candidates & set(episode.image_steps.tolist()))
-    return [(step, k) for step in inputs for k, target in enumerate(steps) if target > step]
+    return [
+        (step, k) for step in input_steps(episode, every) for k, target in enumerate(steps) if target > step
+    ]
+
+
+def grasp_keyframes(episode: KeyframeEpisode) -> list[int]:
+    """Indices of the keyframes where the gripper closes (open before, closed at the keyframe).
+
+    The gripper state before keyframe 0 is the episode's first frame's."""
+    opened = episode.keyframe_actions[:, 7] > 0.5
+    before = np.concatenate([[episode.gripper_open[0] > 0.5], opened[:-1]])
+    return np.flatnonzero(before & ~opened).tolist()
+
+
+def grasp_pairs(episode: KeyframeEpisode, every: int = 10) -> list[tuple[int, int]]:
+    """The grasp detector's (input step, grasp keyframe index) pairs: every input with the first
+    gripper-closing keyframe after it, or -1 where none follows (no grasp pending)."""
+    steps = episode.keyframe_steps
+    grasps = grasp_keyframes(episode)
+    pairs = []
+    for step in input_steps(episode, every):
+        following = [k for k in grasps if steps[k] > step]
+        pairs.append((step, following[0] if following else -1))
+    return pairs
 
 
 def fuse_point_cloud(
@@ -93,10 +117,11 @@ class KeyframeDataset(Dataset):
     out-of-bounds points dropped, subsampled without replacement, zero-padded), ``mask``
     (max_points,) bool marking real points, ``proprio`` (4,) float32 ``low_dim_state`` at the input
     step, the target keyframe's ``position`` (3,) and ``quaternion`` (4,) wxyz float32,
-    ``gripper_open`` and ``ignore_collisions`` () int64, ``task`` () int64 index into :attr:`tasks`;
-    and ``description``, one of the episode's descriptions (a str; a list after collation). The
-    subsample and the description come from ``numpy.random.default_rng((seed, index))``, so an
-    index always gives the same item.
+    ``gripper_open`` and ``ignore_collisions`` () int64, ``pending`` () bool (whether a target
+    follows; where none does, the target is the TCP's pose at the input step), ``task`` () int64
+    index into :attr:`tasks`; and ``description``, one of the episode's descriptions (a str; a
+    list after collation). The subsample and the description come from
+    ``numpy.random.default_rng((seed, index))``, so an index always gives the same item.
 
     Indexing: with ``task_uniform`` the length is ``n_tasks * max_items_of_a_task`` and index ``i``
     is task ``i % n_tasks``, item ``(i // n_tasks) % n_items_of_that_task`` (smaller tasks repeat),
@@ -115,6 +140,8 @@ class KeyframeDataset(Dataset):
         every: an input every this many frames besides frame 0 and the keyframes.
         seed: seed of the per-item subsample and description.
         task_uniform: index tasks uniformly (above) rather than by their number of items.
+        pairs: an episode's (input step, target keyframe) pairs: :func:`keyframe_pairs` (the
+            policies') or :func:`grasp_pairs` (the grasp detector's; target -1: none pending).
     """
 
     def __init__(
@@ -127,6 +154,7 @@ class KeyframeDataset(Dataset):
         every: int = 10,
         seed: int = 0,
         task_uniform: bool = True,
+        pairs: Callable[[KeyframeEpisode, int], list[tuple[int, int]]] = keyframe_pairs,
     ) -> None:
         if not files:
             raise ValueError("files: expected at least one keyframe episode file")
@@ -151,8 +179,7 @@ class KeyframeDataset(Dataset):
         self.tasks = sorted({episode.task for episode in self.episodes})
         self.items: dict[str, list[KeyframeItem]] = {task: [] for task in self.tasks}
         for index, episode in enumerate(self.episodes):
-            pairs = keyframe_pairs(episode, every)
-            self.items[episode.task].extend(KeyframeItem(index, step, k) for step, k in pairs)
+            self.items[episode.task].extend(KeyframeItem(index, step, k) for step, k in pairs(episode, every))
         if empty := [task for task, items in self.items.items() if not items]:
             raise ValueError(f"files: no (input, keyframe) pairs for task(s) {empty}")
         self._offsets = np.cumsum([0] + [len(self.items[task]) for task in self.tasks])
@@ -179,7 +206,8 @@ class KeyframeDataset(Dataset):
         rng = np.random.default_rng((self.seed, index))
         description = episode.descriptions[int(rng.integers(len(episode.descriptions)))]
         cloud = fuse_point_cloud(episode.frame(item.step), self.cameras, self.bounds, self.max_points, rng)
-        action = episode.keyframe_actions[item.keyframe]
+        pending = item.keyframe >= 0
+        action = episode.keyframe_actions[item.keyframe] if pending else _hold(episode, item.step)
         return {
             **{key: torch.from_numpy(value) for key, value in cloud.items()},
             "proprio": torch.tensor(episode.low_dim["low_dim_state"][item.step], dtype=torch.float32),
@@ -187,9 +215,30 @@ class KeyframeDataset(Dataset):
             "quaternion": torch.tensor(action[3:7], dtype=torch.float32),
             "gripper_open": torch.tensor(round(float(action[7])), dtype=torch.int64),
             "ignore_collisions": torch.tensor(round(float(action[8])), dtype=torch.int64),
+            "pending": torch.tensor(pending),
             "task": torch.tensor(task, dtype=torch.int64),
             "description": description,
         }
+
+
+def _hold(episode: KeyframeEpisode, step: int) -> np.ndarray:
+    """A stand-in target where no keyframe is pending: the TCP where it is, the gripper as it is."""
+    return np.concatenate([episode.tcp_pose[step], [episode.gripper_open[step] > 0.5, 0.0]])
+
+
+def split_per_task(files: Sequence[Path], val_fraction: float, seed: int) -> tuple[list[Path], list[Path]]:
+    """Seeded episode split of each task's files (``split_episodes``), so every task is in both."""
+    by_task: dict[str, list[Path]] = {}
+    for path in files:
+        by_task.setdefault(_task_of(path), []).append(path)
+    train, val = [], []
+    for task, paths in sorted(by_task.items()):
+        if len(paths) < 2:
+            raise ValueError(f"data: task {task!r} needs at least 2 episodes to split, found {len(paths)}")
+        task_train, task_val = split_episodes(paths, val_fraction=val_fraction, seed=seed)
+        train += task_train
+        val += task_val
+    return train, val
 
 
 def _task_of(path: Path) -> str:

@@ -14,7 +14,8 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aloha_gpa.evaluation.speed import time_calls
 from aloha_gpa.models.discrete.config import KeyframeConfig
-from aloha_gpa.models.discrete.policy import KeyframePolicy
+from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config
+from aloha_gpa.models.discrete.policy import POLICY_BODIES, KeyframePolicy, is_gpa
 from aloha_gpa.training.config import preset_keyframe_model
 
 
@@ -37,8 +38,10 @@ def benchmark_keyframe_policy(
 ) -> KeyframePolicy:
     """A randomly initialised keyframe policy of ``preset``'s sizes, in eval mode on ``device``."""
     torch.manual_seed(seed)
-    config = KeyframeConfig(network=network, **preset_keyframe_model(preset))
-    return KeyframePolicy(network, config, bf16=bf16).to(device).eval()
+    sizes = preset_keyframe_model(preset)
+    config = KeyframeConfig(network=POLICY_BODIES[network], coarse_only=network == "c_ram", **sizes)
+    grasp = KeyframeGraspDetector(detector_config(config)).frozen_stage() if is_gpa(network) else None
+    return KeyframePolicy(network, config, bf16=bf16, grasp=grasp).to(device).eval()
 
 
 def keyframe_fps_rows(
@@ -83,7 +86,7 @@ def keyframe_fps_rows(
 
 def format_keyframe_row(row: dict) -> str:
     return (
-        f"{row['policy']:<8} {row['preset']:<6} {row['resolution']:>3} px {row['points']:>6} points "
+        f"{row['policy']:<12} {row['preset']:<6} {row['resolution']:>3} px {row['points']:>6} points "
         f"{row['precision']}  median {row['median_ms']:8.1f} ms  p95 {row['p95_ms']:8.1f} ms  "
         f"{row['fps']:6.1f} FPS  {row['gflop_per_prediction']:6.1f} GFLOP/prediction"
     )

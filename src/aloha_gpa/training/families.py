@@ -28,13 +28,15 @@ from aloha_gpa.data import (
     read_recording,
     split_episodes,
 )
-from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files
+from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files, split_per_task
 from aloha_gpa.data.keyframe_recording import KeyframeRecording, read_keyframe_recording
 from aloha_gpa.models import Normalizer, build_policy
-from aloha_gpa.models.discrete.policy import KeyframePolicy
+from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config, mismatched_fields
+from aloha_gpa.models.discrete.policy import KeyframePolicy, is_gpa
 from aloha_gpa.models.gpa import GraspPoseDetector
 from aloha_gpa.training.config import TrainConfig
 from aloha_gpa.training.grasp import load_detector
+from aloha_gpa.training.keyframe_grasp import load_keyframe_detector
 
 
 @dataclass
@@ -127,25 +129,32 @@ class KeyframeFamily:
 
     def datasets(self, config: TrainConfig, recording: KeyframeRecording) -> TrainingData:
         """Episodes split per task (seeded), so every task is in both sets; task-uniform items."""
-        train_files, val_files = [], []
-        for task in recording.tasks:
-            files = keyframe_files([Path(folder) for folder in config.data], [task])
-            if len(files) < 2:
-                raise ValueError(
-                    f"data: task {task!r} needs at least 2 episodes to split, found {len(files)}"
-                )
-            train, val = split_episodes(files, val_fraction=config.val_fraction, seed=config.seed)
-            train_files += train
-            val_files += val
+        files = keyframe_files([Path(folder) for folder in config.data], recording.tasks)
+        train_files, val_files = split_per_task(files, config.val_fraction, config.seed)
         settings = {"cameras": config.model.cameras, "max_points": config.model.max_points}
         settings |= {"bounds": config.model.bounds, "seed": config.seed}
         return TrainingData(KeyframeDataset(train_files, **settings), KeyframeDataset(val_files, **settings))
 
     def build(self, config: TrainConfig, data: TrainingData) -> nn.Module:
-        return self.rebuild(config)
+        """The policy; a GPA policy with its pretrained detector's fine stage, frozen."""
+        grasp = None
+        if is_gpa(config.policy):
+            detector, _ = load_keyframe_detector(config.grasp_checkpoint)
+            mismatched = mismatched_fields(config.model, detector.config)
+            if mismatched:
+                raise ValueError(
+                    f"{config.grasp_checkpoint}: the detector's views differ from the policy's "
+                    f"(policy, detector): {mismatched}; pretrain it with the policy's preset and cameras"
+                )
+            grasp = detector.frozen_stage()
+        return KeyframePolicy(config.policy, config.model, bf16=config.bf16, grasp=grasp)
 
     def rebuild(self, config: TrainConfig) -> nn.Module:
-        return KeyframePolicy(config.policy, config.model, bf16=config.bf16)
+        """An untrained policy of the checkpoint's shape (its state_dict, detector included, fills it)."""
+        grasp = None
+        if is_gpa(config.policy):
+            grasp = KeyframeGraspDetector(detector_config(config.model)).frozen_stage()
+        return KeyframePolicy(config.policy, config.model, bf16=config.bf16, grasp=grasp)
 
     def info(self, config: TrainConfig, recording: KeyframeRecording) -> dict[str, Any]:
         return {

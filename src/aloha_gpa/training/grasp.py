@@ -130,6 +130,11 @@ def load_detector(
         )
     folder = Path(folder)
     meta = read_json(folder / DETECTOR_CONFIG)
+    if meta.get("kind") == "keyframe":
+        raise CheckpointError(
+            f"{folder / DETECTOR_CONFIG}: a Panda keyframe grasp detector; ALOHA's gpa_* policies need "
+            "one pretrained on ALOHA demos"
+        )
     if tuple(meta.get("cameras", ())) != tuple(cameras) or tuple(meta.get("image_size", ())) != tuple(
         image_size
     ):

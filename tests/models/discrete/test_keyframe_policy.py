@@ -9,22 +9,10 @@ from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.policy import KeyframePolicy
 from aloha_gpa.rotation_bins import quaternion_to_bins
+from models.discrete.conftest import TINY  # tests/ is on sys.path (rootdir conftest)
 
 torch.set_num_threads(1)
 
-TINY = {
-    "cameras": ("front", "wrist"),
-    "resolution": 16,
-    "patch_size": 4,
-    "im_channels": 8,
-    "d_model": 32,
-    "n_heads": 2,
-    "depth": 2,
-    "dim_feedforward": 64,
-    "language_width": 16,
-    "max_tokens": 8,
-    "max_points": 2048,
-}
 EXACT = {"dropout": 0.0, "zoom_noise": 0.0, "rotation_noise_bins": 0, "augment_translation": 0.0}
 
 

@@ -42,6 +42,8 @@ class KeyframeConfig:
         rotation_noise_bins: teacher-forcing noise on the rotation bins (RVT-2: +-2).
         heatmap_sigma: the soft labels' Gaussian width in pixels (RVT: 1.5).
         augment_translation, augment_yaw_deg: SE(3) augmentation (+-12.5 % of the bounds, +-45 deg).
+        coarse_only: no zoom and no fine stage (the paper's ``c_ram`` ablation).
+        fusion_layers, fusion_heads: PLoFusion's self-attention (GPA policies).
     """
 
     network: str
@@ -70,6 +72,9 @@ class KeyframeConfig:
     heatmap_sigma: float = 1.5
     augment_translation: float = 0.125
     augment_yaw_deg: float = 45.0
+    coarse_only: bool = False
+    fusion_layers: int = 1
+    fusion_heads: int = 4
 
     def __post_init__(self) -> None:
         if self.network not in STAGE_NETWORKS:

@@ -99,15 +99,32 @@ def _mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
     )
 
 
+def autoregressive_rotation(
+    f: Tensor, embedding: Tensor, heads: tuple[nn.Module, nn.Module, nn.Module], teacher_bins: Tensor | None
+) -> Tensor:
+    """Rotation logits (B, 3, n_bins): x, then y given x, then z given x and y (RVT ``rot_ver 1``).
+
+    Earlier bins condition later ones through ``embedding`` (a fixed sinusoidal table, one row
+    per bin) added to the features ``f``: the teacher bins when given (training), otherwise the
+    argmax of the logits just predicted.
+    """
+    head_x, head_y, head_z = heads
+    x = head_x(f)
+    bin_x = x.argmax(-1) if teacher_bins is None else teacher_bins[:, 0]
+    f_x = f + embedding[bin_x]
+    y = head_y(f_x)
+    bin_y = y.argmax(-1) if teacher_bins is None else teacher_bins[:, 1]
+    z = head_z(f_x + embedding[bin_y])
+    return torch.stack([x, y, z], dim=1)
+
+
 class ActionHeads(nn.Module):
-    """Autoregressive rotation bins (x, then y given x, then z given x and y) plus gripper/collision.
+    """Autoregressive rotation bins (:func:`autoregressive_rotation`) plus gripper / collision.
 
     ``forward(features (B, feature_dim), teacher_bins (B, 3) | None) -> dict`` with ``rotation``
-    (B, 3, n_bins), ``gripper`` (B, 2) and ``collision`` (B, 2) logits. Earlier bins condition later
-    ones through a fixed sinusoidal embedding added to the features (RVT ``rot_ver 1``): the teacher
-    bins when given (training), otherwise the argmax of the logits just predicted. The input is
-    normalised with LayerNorm instead of RVT's BatchNorm1d, so batch-1 inference and tiny
-    batches behave exactly like training batches.
+    (B, 3, n_bins), ``gripper`` (B, 2) and ``collision`` (B, 2) logits. The input is normalised
+    with LayerNorm instead of RVT's BatchNorm1d, so batch-1 inference and tiny batches behave
+    exactly like training batches.
     """
 
     def __init__(self, feature_dim: int, hidden: int = 256, n_bins: int = 72) -> None:
@@ -122,11 +139,30 @@ class ActionHeads(nn.Module):
 
     def forward(self, features: Tensor, teacher_bins: Tensor | None = None) -> dict[str, Tensor]:
         f = self.norm(features)
-        x = self.rotation_x(f)
-        bin_x = x.argmax(-1) if teacher_bins is None else teacher_bins[:, 0]
-        f_x = f + self.bin_embedding[bin_x]
-        y = self.rotation_y(f_x)
-        bin_y = y.argmax(-1) if teacher_bins is None else teacher_bins[:, 1]
-        z = self.rotation_z(f_x + self.bin_embedding[bin_y])
+        heads = (self.rotation_x, self.rotation_y, self.rotation_z)
+        rotation = autoregressive_rotation(f, self.bin_embedding, heads, teacher_bins)
         extra = self.gripper_collision(f)
-        return {"rotation": torch.stack([x, y, z], dim=1), "gripper": extra[:, :2], "collision": extra[:, 2:]}
+        return {"rotation": rotation, "gripper": extra[:, :2], "collision": extra[:, 2:]}
+
+
+class GraspHeads(nn.Module):
+    """The grasp detector's heads: autoregressive rotation bins and a grasp-pending logit pair.
+
+    ``forward(features, teacher_bins) -> dict`` with ``rotation`` (B, 3, n_bins) and ``pending``
+    (B, 2) logits (LayerNorm on the input, as :class:`ActionHeads`).
+    """
+
+    def __init__(self, feature_dim: int, hidden: int = 256, n_bins: int = 72) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(feature_dim)
+        self.register_buffer("bin_embedding", sinusoid_table(n_bins, feature_dim), persistent=False)
+        self.rotation_x = _mlp(feature_dim, hidden, n_bins)
+        self.rotation_y = _mlp(feature_dim, hidden, n_bins)
+        self.rotation_z = _mlp(feature_dim, hidden, n_bins)
+        self.pending = _mlp(feature_dim, hidden, 2)
+
+    def forward(self, features: Tensor, teacher_bins: Tensor | None = None) -> dict[str, Tensor]:
+        f = self.norm(features)
+        heads = (self.rotation_x, self.rotation_y, self.rotation_z)
+        rotation = autoregressive_rotation(f, self.bin_embedding, heads, teacher_bins)
+        return {"rotation": rotation, "pending": self.pending(f)}

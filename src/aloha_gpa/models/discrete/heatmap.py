@@ -31,9 +31,14 @@ def gaussian_heatmaps(pixels: Tensor, resolution: int, sigma: float = 1.5) -> Te
     return heat / heat.sum(dim=(-2, -1), keepdim=True).clamp_min(1e-12)
 
 
-def heatmap_loss(logits: Tensor, targets: Tensor) -> Tensor:
-    """Cross entropy with probability targets over the H*W pixel classes of each view, mean over B and V."""
-    return F.cross_entropy(logits.flatten(2).flatten(0, 1), targets.flatten(2).flatten(0, 1))
+def heatmap_loss(logits: Tensor, targets: Tensor, reduction: str = "mean") -> Tensor:
+    """Cross entropy with probability targets over the H*W pixel classes of each view (B, V, H, W),
+    averaged over the views; ``reduction="mean"`` also over the batch, ``"none"`` gives (B,)."""
+    per_view = F.cross_entropy(
+        logits.flatten(2).flatten(0, 1), targets.flatten(2).flatten(0, 1), reduction="none"
+    )
+    per_sample = per_view.view(logits.shape[:2]).mean(dim=1)
+    return per_sample.mean() if reduction == "mean" else per_sample
 
 
 def _view_axes(views: tuple[View, ...]) -> list[tuple[int, int, int, int]]:

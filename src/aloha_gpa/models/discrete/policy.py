@@ -13,6 +13,12 @@ One prediction (rvt_discrete.md a.4-a.7):
    bins (x -> y -> z, teacher-forced in training), the gripper and the collision flag;
 5. the fine point is mapped back to the world.
 
+Variants, one class: ``c_ram`` is the paper's coarse-only ablation (no zoom, no fine stage: the
+heads read the coarse features); ``gpa_rvt2`` / ``gpa_c2f_ram`` add Grasp-Pretraining
+Augmentation: a frozen grasp detector's fine stage (``models.discrete.grasp``) sees the same
+fine views, and PLoFusion concatenates its token features with the policy's, pixel by pixel,
+and applies self-attention before the heads read them.
+
 The loss is RVT-2's: soft-label cross entropy per view and stage, plus the rotation, gripper and
 collision cross entropies, all weight 1. In training the batch is SE(3)-augmented first
 (``augmentation.se3_augment``: the cloud and the label move together). A batch holds ``points``
@@ -28,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
+from einops import rearrange
 from torch import Tensor, nn
 
 from aloha_gpa.models.discrete.augmentation import se3_augment
@@ -45,25 +52,78 @@ from aloha_gpa.models.discrete.render import (
     zoom,
 )
 from aloha_gpa.models.discrete.stages import StageNetwork, StageOutput
+from aloha_gpa.models.gpa import PLoFusion
 from aloha_gpa.rotation_bins import bins_to_quaternion, quaternion_to_bins
 
-KEYFRAME_POLICY_NAMES = ("rvt2", "c2f_ram")
-"""``rvt2``: RVT-2's multi-view transformer per stage; ``c2f_ram``: a RAM module per stage."""
+POLICY_BODIES = {
+    "rvt2": "rvt2",
+    "c2f_ram": "c2f_ram",
+    "c_ram": "c2f_ram",
+    "gpa_rvt2": "rvt2",
+    "gpa_c2f_ram": "c2f_ram",
+}
+"""Each keyframe policy's stage body (``KeyframeConfig.network``)."""
+KEYFRAME_POLICY_NAMES = tuple(POLICY_BODIES)
+"""``rvt2``: RVT-2's multi-view transformer per stage; ``c2f_ram``: a RAM module per stage;
+``c_ram``: the coarse stage alone; ``gpa_*``: with a frozen grasp detector fused in."""
+
+
+def is_gpa(name: str) -> bool:
+    return name.startswith("gpa_")
+
+
+class FrozenGraspStage(nn.Module):
+    """A pretrained grasp detector's language encoder and fine stage, frozen (no gradient, eval mode).
+
+    ``forward(views, proprio, descriptions) -> (B, V, C, h, w)``: its token features of the given
+    fine-stage views, on the same grid as the policy's.
+    """
+
+    def __init__(self, language: nn.Module, stage: StageNetwork) -> None:
+        super().__init__()
+        self.language, self.stage = language, stage
+        for parameter in self.parameters():
+            parameter.requires_grad_(False)
+        self.train(False)
+
+    def train(self, mode: bool = True) -> FrozenGraspStage:
+        """Always eval: dropout off, whatever the policy's mode."""
+        return super().train(False)
+
+    @torch.no_grad()
+    def forward(self, views: Tensor, proprio: Tensor, descriptions: list[str]) -> Tensor:
+        return self.stage(views, proprio, self.language(descriptions)).features
 
 
 class KeyframeNetwork(nn.Module):
-    """The trainable parts: language encoder, coarse and fine stages, action heads."""
+    """The parts of a keyframe policy: language encoder, coarse and fine stages, action heads, and
+    for GPA the frozen grasp stage with its PLoFusion."""
 
-    def __init__(self, config: KeyframeConfig) -> None:
+    def __init__(self, config: KeyframeConfig, grasp: FrozenGraspStage | None = None) -> None:
         super().__init__()
         self.config = config
         self.language = build_language_encoder(
             config.language, config.language_width, config.max_tokens, config.clip_weights
         )
         self.coarse = StageNetwork(config.stage())
-        self.fine = StageNetwork(config.stage())
-        feature_dim = 2 * (2 * config.im_channels) * len(VIEWS)  # (global + local) per view
-        self.heads = ActionHeads(feature_dim, n_bins=config.n_bins)
+        self.fine = None if config.coarse_only else StageNetwork(config.stage())
+        channels = 2 * config.im_channels
+        self.heads = ActionHeads(2 * channels * len(VIEWS), n_bins=config.n_bins)  # (global + local) per view
+        self.grasp = grasp
+        self.fusion = self.fusion_pos = None
+        if grasp is not None:
+            grasp_channels = 2 * grasp.stage.config.im_channels
+            self.fusion = PLoFusion(
+                channels,
+                n_prefix=0,
+                n_layers=config.fusion_layers,
+                n_heads=config.fusion_heads,
+                dim_feedforward=2 * channels,
+                dropout=config.dropout,
+                grasp_channels=grasp_channels,
+            )
+            tokens = len(VIEWS) * (config.resolution // config.patch_size) ** 2
+            self.fusion_pos = nn.Parameter(torch.randn(tokens, channels) * 0.02)
 
 
 @dataclass
@@ -75,11 +135,11 @@ class KeyframePrediction:
     rotation_bins: Tensor  # (B, 3)
     gripper_open: Tensor  # (B,) 0 / 1
     ignore_collisions: Tensor  # (B,) 0 / 1
-    zoom_centre: Tensor  # (B, 3) metres
+    zoom_centre: Tensor  # (B, 3) metres (coarse-only: the coarse point)
     coarse_views: Tensor  # (B, V, 10, R, R)
-    fine_views: Tensor
+    fine_views: Tensor  # coarse-only: the coarse views
     coarse_heatmaps: Tensor  # (B, V, R, R) logits
-    fine_heatmaps: Tensor
+    fine_heatmaps: Tensor  # coarse-only: the coarse heatmaps
 
     def actions(self) -> np.ndarray:
         """RVT's 9-D actions (B, 9): xyz, wxyz, gripper_open, ignore_collisions."""
@@ -88,7 +148,7 @@ class KeyframePrediction:
 
 
 @dataclass
-class _Scene:
+class Scene:
     """A batch placed in the cube: points, colours, validity, and the map back to the world."""
 
     points: Tensor
@@ -98,51 +158,59 @@ class _Scene:
     scale: Tensor
 
 
-class KeyframePolicy(nn.Module):
-    """``forward(batch) -> (loss, metrics)`` for training, ``predict(batch)`` for the next keyframe."""
+@dataclass
+class _Pass:
+    """One forward pass of both stages: what the losses and the heads need."""
 
-    def __init__(self, name: str, config: KeyframeConfig, *, bf16: bool = False) -> None:
-        super().__init__()
-        if name not in KEYFRAME_POLICY_NAMES:
-            raise ValueError(f"policy: unknown name {name!r}; allowed: {list(KEYFRAME_POLICY_NAMES)}")
-        if name != config.network:
-            raise ValueError(f"policy {name!r}: its config names the {config.network!r} network")
-        self.name, self.config, self.bf16 = name, config, bf16
-        self.network = KeyframeNetwork(config)
+    coarse: StageOutput
+    coarse_views: Tensor
+    head_output: StageOutput  # the fine stage's (coarse-only: the coarse stage's)
+    head_views: Tensor
+    centre: Tensor  # the zoom centre, cube frame (coarse-only: zeros)
+    fine: StageOutput | None = None
+    fine_views: Tensor | None = None
 
-    def reset(self) -> None:
-        """Nothing to clear between episodes (the time channel of the proprio carries the step)."""
+
+class CoarseToFine(nn.Module):
+    """What the keyframe policy and the grasp detector share: cube placement, rendering, the stages
+    under bf16, soft labels, zooming and the features the heads read (``self.network`` holds
+    ``language``, ``coarse``, ``fine``)."""
+
+    config: KeyframeConfig
+    bf16: bool
+    network: nn.Module
 
     def _precision(self) -> torch.autocast:
         device = next(self.parameters()).device.type
         return torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.bf16)
 
-    def _scene(self, points: Tensor, colors: Tensor, mask: Tensor) -> _Scene:
+    def scene(self, points: Tensor, colors: Tensor, mask: Tensor) -> Scene:
         cube, inside, centre, scale = place_in_cube(points.float(), self.config.bounds)
-        return _Scene(cube, colors.float(), mask & inside, centre, scale)
+        return Scene(cube, colors.float(), mask.bool() & inside, centre, scale)
 
-    def _render(self, points: Tensor, scene: _Scene) -> Tensor:
+    def render(self, points: Tensor, scene: Scene) -> Tensor:
         config = self.config
         return render_views(points, scene.colors, scene.mask, config.resolution, config.splat_radius_px)
 
-    def _stage(self, stage: StageNetwork, views: Tensor, proprio: Tensor, language: Tensor) -> StageOutput:
+    def run_stage(self, stage: StageNetwork, views: Tensor, proprio: Tensor, language: Tensor) -> StageOutput:
         with self._precision():
             output = stage(views, proprio, language)
         return StageOutput(output.heatmaps.float(), output.features.float())
 
-    def _targets(self, point: Tensor) -> Tensor:
+    def targets(self, point: Tensor) -> Tensor:
         """Soft labels (B, V, R, R) of cube points (B, 3)."""
         pixels = project_to_pixels(point[:, None], self.config.resolution)[:, 0]
         return gaussian_heatmaps(pixels, self.config.resolution, self.config.heatmap_sigma)
 
-    def _features(self, output: StageOutput, location: Tensor) -> Tensor:
-        """(B, 2 C V): per view the global max-pool and the features at ``location``'s projection."""
+    def sampled_features(self, maps: Tensor, location: Tensor) -> Tensor:
+        """(B, 2 C V): per view the global max-pool of ``maps`` (B, V, C, h, w) and its features
+        at ``location``'s (B, 3, cube frame of the maps' views) projection."""
         pixels = project_to_pixels(location[:, None], self.config.resolution)[:, 0]
-        local = sample_features(output.features, pixels, self.config.patch_size)
-        pooled = output.features.amax(dim=(-2, -1))
-        return torch.cat([pooled, local], dim=-1).flatten(1)
+        local = sample_features(maps, pixels, self.config.patch_size)
+        return torch.cat([maps.amax(dim=(-2, -1)), local], dim=-1).flatten(1)
 
-    def _augment(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
+    def augment(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
+        """The batch's cloud, target position and rotation, SE(3)-augmented in training."""
         points, position, quaternion = (
             batch["points"].float(),
             batch["position"].float(),
@@ -159,35 +227,120 @@ class KeyframePolicy(nn.Module):
             )
         return points, position, quaternion
 
-    def _rotation_bins(self, quaternion: Tensor) -> Tensor:
+    def rotation_bins(self, quaternion: Tensor) -> Tensor:
         bins = quaternion_to_bins(
             quaternion.detach().cpu().double().numpy(), self.config.rotation_resolution_deg
         )
         return torch.from_numpy(bins).to(quaternion.device)
 
-    def forward(self, batch: dict) -> tuple[Tensor, dict[str, float]]:
-        """Training loss (heatmap CE per view and stage + rotation, gripper, collision CE) and its terms."""
-        points, position, quaternion = self._augment(batch)
-        scene = self._scene(points, batch["colors"], batch["mask"].bool())
-        target = (position - scene.centre) * scene.scale
-        proprio = batch["proprio"].float()
-        language = self.network.language(list(batch["description"]))
-        coarse = self._stage(self.network.coarse, self._render(scene.points, scene), proprio, language)
-        coarse_loss = heatmap_loss(coarse.heatmaps, self._targets(target))
-        spread = 2 * self.config.zoom_noise  # a fraction of the cube's size 2
+    def training_pass(self, scene: Scene, target: Tensor, proprio: Tensor, language: Tensor) -> _Pass:
+        """Both stages, zoomed at the target (plus noise in training); see the module docstring."""
+        views = self.render(scene.points, scene)
+        coarse = self.run_stage(self.network.coarse, views, proprio, language)
+        if self.network.fine is None:
+            return _Pass(coarse, views, coarse, views, torch.zeros_like(target))
         centre = target
         if self.training:
+            spread = 2 * self.config.zoom_noise  # a fraction of the cube's size 2
             centre = target + (torch.rand_like(target) * 2 - 1) * spread
-        fine_points = zoom(scene.points, centre, self.config.zoom_factor)
-        fine_target = self.config.zoom_factor * (target - centre)
-        fine = self._stage(self.network.fine, self._render(fine_points, scene), proprio, language)
-        fine_loss = heatmap_loss(fine.heatmaps, self._targets(fine_target))
-        bins = self._rotation_bins(quaternion)
-        teacher = bins
-        if self.training:
-            teacher = noisy_bins(bins, self.config.rotation_noise_bins, self.config.n_bins)
+        fine_views = self.render(zoom(scene.points, centre, self.config.zoom_factor), scene)
+        fine = self.run_stage(self.network.fine, fine_views, proprio, language)
+        return _Pass(coarse, views, fine, fine_views, centre, fine, fine_views)
+
+    def heatmap_losses(self, run: _Pass, target: Tensor) -> tuple[Tensor, Tensor]:
+        """Per-sample soft-label CE of the coarse and the fine stage (B,), averaged over views."""
+        coarse = heatmap_loss(run.coarse.heatmaps, self.targets(target), reduction="none")
+        if run.fine is None:
+            return coarse, torch.zeros_like(coarse)
+        fine_target = self.config.zoom_factor * (target - run.centre)
+        return coarse, heatmap_loss(run.fine.heatmaps, self.targets(fine_target), reduction="none")
+
+    def head_location(self, run: _Pass, target: Tensor) -> Tensor:
+        """The target in the head stage's frame (cube, or zoomed around the centre)."""
+        return target if run.fine is None else self.config.zoom_factor * (target - run.centre)
+
+    def decode_pass(
+        self, scene: Scene, proprio: Tensor, language: Tensor, zoom_centre: Tensor | None
+    ) -> tuple:
+        """Test time: (pass, head-frame point, cube point) with the decoded points."""
+        views = self.render(scene.points, scene)
+        coarse = self.run_stage(self.network.coarse, views, proprio, language)
+        point = decode(coarse.heatmaps)
+        if self.network.fine is None:
+            return _Pass(coarse, views, coarse, views, point), point, point
+        centre = point if zoom_centre is None else (zoom_centre.float() - scene.centre) * scene.scale
+        fine_views = self.render(zoom(scene.points, centre, self.config.zoom_factor), scene)
+        fine = self.run_stage(self.network.fine, fine_views, proprio, language)
+        fine_point = decode(fine.heatmaps)
+        cube_point = unzoom(fine_point[:, None], centre, self.config.zoom_factor)[:, 0]
+        return _Pass(coarse, views, fine, fine_views, centre, fine, fine_views), fine_point, cube_point
+
+    @torch.no_grad()
+    def label_heatmaps(self, position: Tensor, zoom_centre: Tensor) -> tuple[Tensor, Tensor]:
+        """RVT's soft labels (B, V, R, R) of world positions (B, 3): in the coarse views, and in the
+        fine views zoomed around ``zoom_centre`` (B, 3, world), e.g. a prediction's."""
+        _, _, centre, scale = place_in_cube(position[:, None].float(), self.config.bounds)
+        target = (position.float() - centre) * scale
+        if self.config.coarse_only:
+            return self.targets(target), self.targets(target)
+        fine_centre = (zoom_centre.float() - centre) * scale
+        return self.targets(target), self.targets(self.config.zoom_factor * (target - fine_centre))
+
+
+class KeyframePolicy(CoarseToFine):
+    """``forward(batch) -> (loss, metrics)`` for training, ``predict(batch)`` for the next keyframe."""
+
+    def __init__(
+        self, name: str, config: KeyframeConfig, *, bf16: bool = False, grasp: FrozenGraspStage | None = None
+    ) -> None:
+        super().__init__()
+        if name not in KEYFRAME_POLICY_NAMES:
+            raise ValueError(f"policy: unknown name {name!r}; allowed: {list(KEYFRAME_POLICY_NAMES)}")
+        if POLICY_BODIES[name] != config.network or config.coarse_only != (name == "c_ram"):
+            raise ValueError(
+                f"policy {name!r}: its config names the {config.network!r} network"
+                f"{' (coarse only)' if config.coarse_only else ''}"
+            )
+        if is_gpa(name) != (grasp is not None):
+            raise ValueError(f"policy {name!r}: {'needs' if is_gpa(name) else 'takes no'} a grasp detector")
+        self.name, self.config, self.bf16 = name, config, bf16
+        self.network = KeyframeNetwork(config, grasp)
+
+    def reset(self) -> None:
+        """Nothing to clear between episodes (the time channel of the proprio carries the step)."""
+
+    def _head_features(
+        self, run: _Pass, location: Tensor, proprio: Tensor, descriptions: list[str]
+    ) -> Tensor:
+        """What the heads read: the head stage's features, fused with the grasp stage's (GPA)."""
+        maps = run.head_output.features
+        network = self.network
+        if network.fusion is not None:
+            grasp = network.grasp(run.head_views, proprio, descriptions)
+            tokens = rearrange(maps, "b v c h w -> b (v h w) c")
+            with self._precision():
+                fused = network.fusion(
+                    tokens, network.fusion_pos, rearrange(grasp, "b v c h w -> b (v h w) c")
+                )
+            maps = rearrange(fused.float(), "b (v h w) c -> b v c h w", v=maps.shape[1], h=maps.shape[-2])
+        return self.sampled_features(maps, location)
+
+    def forward(self, batch: dict) -> tuple[Tensor, dict[str, float]]:
+        """Training loss (heatmap CE per view and stage + rotation, gripper, collision CE) and its terms."""
+        points, position, quaternion = self.augment(batch)
+        scene = self.scene(points, batch["colors"], batch["mask"])
+        target = (position - scene.centre) * scene.scale
+        proprio, descriptions = batch["proprio"].float(), list(batch["description"])
+        language = self.network.language(descriptions)
+        run = self.training_pass(scene, target, proprio, language)
+        coarse_loss, fine_loss = (loss.mean() for loss in self.heatmap_losses(run, target))
+        bins = self.rotation_bins(quaternion)
+        teacher = (
+            noisy_bins(bins, self.config.rotation_noise_bins, self.config.n_bins) if self.training else bins
+        )
+        features = self._head_features(run, self.head_location(run, target), proprio, descriptions)
         with self._precision():
-            logits = self.network.heads(self._features(fine, fine_target), teacher_bins=teacher)
+            logits = self.network.heads(features, teacher_bins=teacher)
         rotation = F.cross_entropy(logits["rotation"].float().flatten(0, 1), bins.flatten())
         gripper = F.cross_entropy(logits["gripper"].float(), batch["gripper_open"].long())
         collision = F.cross_entropy(logits["collision"].float(), batch["ignore_collisions"].long())
@@ -203,45 +356,29 @@ class KeyframePolicy(nn.Module):
         return loss, {name: float(value.detach()) for name, value in terms.items()}
 
     @torch.no_grad()
-    def label_heatmaps(self, position: Tensor, zoom_centre: Tensor) -> tuple[Tensor, Tensor]:
-        """RVT's soft labels (B, V, R, R) of world positions (B, 3): in the coarse views, and in the
-        fine views zoomed around ``zoom_centre`` (B, 3, world), e.g. a prediction's."""
-        _, _, centre, scale = place_in_cube(position[:, None].float(), self.config.bounds)
-        target = (position.float() - centre) * scale
-        fine_centre = (zoom_centre.float() - centre) * scale
-        return self._targets(target), self._targets(self.config.zoom_factor * (target - fine_centre))
-
-    @torch.no_grad()
     def predict(self, batch: dict, zoom_centre: Tensor | None = None) -> KeyframePrediction:
         """The next keyframe of each sample of ``batch`` (labels, if any, are ignored).
 
         ``zoom_centre`` (B, 3, world) replaces the coarse stage's decoded point as the fine stage's
         centre (as training does with the true keyframe), to study the fine stage on its own."""
-        scene = self._scene(batch["points"], batch["colors"], batch["mask"].bool())
-        proprio = batch["proprio"].float()
-        language = self.network.language(list(batch["description"]))
-        coarse_views = self._render(scene.points, scene)
-        coarse = self._stage(self.network.coarse, coarse_views, proprio, language)
-        centre = decode(coarse.heatmaps)
-        if zoom_centre is not None:
-            centre = (zoom_centre.float() - scene.centre) * scene.scale
-        fine_views = self._render(zoom(scene.points, centre, self.config.zoom_factor), scene)
-        fine = self._stage(self.network.fine, fine_views, proprio, language)
-        fine_point = decode(fine.heatmaps)
+        scene = self.scene(batch["points"], batch["colors"], batch["mask"])
+        proprio, descriptions = batch["proprio"].float(), list(batch["description"])
+        language = self.network.language(descriptions)
+        run, head_point, cube_point = self.decode_pass(scene, proprio, language, zoom_centre)
+        features = self._head_features(run, head_point, proprio, descriptions)
         with self._precision():
-            logits = self.network.heads(self._features(fine, fine_point))
+            logits = self.network.heads(features)
         bins = torch.stack([logits["rotation"][:, axis].argmax(-1) for axis in range(3)], dim=-1)
         quaternion = bins_to_quaternion(bins.cpu().numpy(), self.config.rotation_resolution_deg)
-        cube_point = unzoom(fine_point[:, None], centre, self.config.zoom_factor)[:, 0]
         return KeyframePrediction(
             position=points_to_world(cube_point, scene.centre, scene.scale),
             quaternion=torch.from_numpy(quaternion).float().to(cube_point.device),
             rotation_bins=bins,
             gripper_open=logits["gripper"].argmax(-1),
             ignore_collisions=logits["collision"].argmax(-1),
-            zoom_centre=points_to_world(centre, scene.centre, scene.scale),
-            coarse_views=coarse_views,
-            fine_views=fine_views,
-            coarse_heatmaps=coarse.heatmaps,
-            fine_heatmaps=fine.heatmaps,
+            zoom_centre=points_to_world(run.centre, scene.centre, scene.scale),
+            coarse_views=run.coarse_views,
+            fine_views=run.head_views,
+            coarse_heatmaps=run.coarse.heatmaps,
+            fine_heatmaps=run.head_output.heatmaps,
         )
