@@ -76,3 +76,34 @@ def test_refusals_are_one_line(
     aloha = ["train", "--policy", "gpa_act", "--data", str(data_folder), "--preset", "smoke", "--steps", "1"]
     panda_detector = ["--grasp-checkpoint", str(keyframe_detector), "--out", str(tmp_path / "c")]
     assert "a Panda keyframe grasp detector" in error([*aloha, *panda_detector])
+
+
+def test_an_interrupted_pretraining_resumes_exactly(keyframe_tasks, tmp_path, monkeypatch):
+    from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector
+    from aloha_gpa.training.checkpoint import read_tensors
+    from aloha_gpa.training.keyframe_grasp import make_keyframe_grasp_config, pretrain_keyframe_grasp
+
+    def config(out):
+        return make_keyframe_grasp_config([keyframe_tasks], out, preset="smoke")
+
+    pretrain_keyframe_grasp(config(tmp_path / "straight"), show_progress=False)
+    forward, calls = KeyframeGraspDetector.forward, []
+
+    def interrupted(self, batch):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return forward(self, batch)
+
+    monkeypatch.setattr(KeyframeGraspDetector, "forward", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        pretrain_keyframe_grasp(config(tmp_path / "split"), show_progress=False)
+    assert (tmp_path / "split" / "resume" / "state.json").is_file()
+    monkeypatch.setattr(KeyframeGraspDetector, "forward", forward)
+    pretrain_keyframe_grasp(config(tmp_path / "split"), show_progress=False)
+    assert not (tmp_path / "split" / "resume").exists()
+    straight = read_tensors(tmp_path / "straight" / "model.safetensors")
+    resumed = read_tensors(tmp_path / "split" / "model.safetensors")
+    assert all(torch.equal(straight[k], resumed[k]) for k in straight)
+    lines = [(tmp_path / run / "metrics.jsonl").read_text() for run in ("straight", "split")]
+    assert lines[0] == lines[1]

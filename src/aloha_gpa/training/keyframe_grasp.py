@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, RandomSampler, Subset
+from torch import nn
+from torch.utils.data import DataLoader, Subset
 from tqdm import tqdm
 
 from aloha_gpa.data.keyframe_dataset import KeyframeDataset, grasp_pairs, keyframe_files, split_per_task
@@ -27,18 +29,42 @@ from aloha_gpa.data.keyframe_recording import read_keyframe_recording
 from aloha_gpa.files import write_json
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, grasp_errors
-from aloha_gpa.training.checkpoint import CheckpointError, read_json, read_tensors, write_tensors
+from aloha_gpa.training.checkpoint import (
+    CheckpointError,
+    optimizer_from_files,
+    optimizer_to_files,
+    read_json,
+    read_tensors,
+    write_tensors,
+)
 from aloha_gpa.training.config import preset_keyframe_model
+from aloha_gpa.training.data import StepBatchSampler
 
 DETECTOR_FILE = "model.safetensors"
 DETECTOR_CONFIG = "config.json"
+RESUME = "resume"
+"""Subfolder of an interrupted pretraining's state (removed when it finishes)."""
 KIND = "keyframe"
 """``config.json``'s ``kind``: tells a keyframe detector from an ALOHA one."""
 
 _TRAINING = {
-    "paper": {"steps": 40_000, "batch_size": 24, "lr": 1e-4, "bf16": False, "log_every": 50},
-    "cpu": {"steps": 3000, "batch_size": 8, "lr": 3e-4, "bf16": True, "log_every": 25},
-    "smoke": {"steps": 4, "batch_size": 2, "lr": 1e-3, "bf16": False, "log_every": 1},
+    "paper": {
+        "steps": 40_000,
+        "batch_size": 24,
+        "lr": 1e-4,
+        "bf16": False,
+        "log_every": 50,
+        "checkpoint_every": 2000,
+    },
+    "cpu": {
+        "steps": 3000,
+        "batch_size": 8,
+        "lr": 3e-4,
+        "bf16": True,
+        "log_every": 25,
+        "checkpoint_every": 250,
+    },
+    "smoke": {"steps": 4, "batch_size": 2, "lr": 1e-3, "bf16": False, "log_every": 1, "checkpoint_every": 1},
 }
 
 
@@ -51,6 +77,7 @@ class KeyframeGraspConfig:
         out: the detector folder. model: the detector's architecture (``rvt2`` bodies).
         preset, steps, batch_size, lr, weight_decay, val_fraction, seed, bf16, log_every: as
             :class:`~aloha_gpa.training.config.GraspConfig`.
+        checkpoint_every: period (steps) of the resumable state an interrupted run continues from.
     """
 
     data: tuple[str, ...]
@@ -66,11 +93,12 @@ class KeyframeGraspConfig:
     seed: int = 0
     bf16: bool = True
     log_every: int = 25
+    checkpoint_every: int = 250
 
     def __post_init__(self) -> None:
         bad = {
             name: getattr(self, name)
-            for name in ("steps", "batch_size", "lr", "log_every")
+            for name in ("steps", "batch_size", "lr", "log_every", "checkpoint_every")
             if getattr(self, name) <= 0
         }
         if bad:
@@ -178,7 +206,49 @@ def pretrain_keyframe_grasp(config: KeyframeGraspConfig, *, show_progress: bool 
         "validation": validation,
     }
     write_json(out / DETECTOR_CONFIG, meta)
+    shutil.rmtree(out / RESUME, ignore_errors=True)
     return meta
+
+
+def _save_resume(
+    out: Path,
+    detector: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    step: int,
+    lines: list[str],
+    config: KeyframeGraspConfig,
+) -> None:
+    """The pretraining's state at ``step`` in ``out/resume`` (built beside it, then renamed)."""
+    building, folder = out / f".{RESUME}.building", out / RESUME
+    shutil.rmtree(building, ignore_errors=True)
+    building.mkdir(parents=True)
+    write_tensors(building / DETECTOR_FILE, detector.state_dict())
+    tensors, rest = optimizer_to_files(optimizer.state_dict())
+    write_tensors(building / "optimizer.safetensors", {**tensors, "__rng__": torch.get_rng_state()})
+    write_json(
+        building / "state.json", {"step": step, "optimizer": rest, "lines": lines, "grasp": config.to_dict()}
+    )
+    shutil.rmtree(folder, ignore_errors=True)
+    os.replace(building, folder)
+
+
+def _load_resume(
+    out: Path, detector: nn.Module, optimizer: torch.optim.Optimizer, config: KeyframeGraspConfig
+) -> tuple[int, list[str]]:
+    """The step and metrics lines to continue from (0, [] without a resumable state of this config)."""
+    folder = out / RESUME
+    if not (folder / "state.json").is_file():
+        return 0, []
+    state = read_json(folder / "state.json")
+    if state["grasp"] != json.loads(json.dumps(config.to_dict())):
+        raise ValueError(
+            f"{folder}: an interrupted pretraining with other settings; remove it or use another --out"
+        )
+    detector.load_state_dict(read_tensors(folder / DETECTOR_FILE))
+    tensors = read_tensors(folder / "optimizer.safetensors")
+    torch.set_rng_state(tensors.pop("__rng__"))
+    optimizer.load_state_dict(optimizer_from_files(tensors, state["optimizer"]))
+    return int(state["step"]), list(state["lines"])
 
 
 def _fit(
@@ -187,27 +257,35 @@ def _fit(
     config: KeyframeGraspConfig,
     show_progress: bool,
 ) -> list[str]:
-    """``config.steps`` AdamW steps on seeded batches drawn with replacement; the metrics lines."""
-    device = next(detector.parameters()).device
+    """``config.steps`` AdamW steps in the seeded batch order of the policies' trainer; resumes an
+    interrupted run from ``out/resume`` (saved every ``checkpoint_every`` steps). The metrics lines."""
+    device, out = next(detector.parameters()).device, Path(config.out)
     trainable = [p for p in detector.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay)
-    sampler = RandomSampler(
-        train_set, replacement=True, num_samples=config.steps * config.batch_size,
-        generator=torch.Generator().manual_seed(config.seed),
-    )  # fmt: skip
-    lines = []
-    progress = tqdm(total=config.steps, desc="pretrain grasp", unit="step", disable=not show_progress)
+    step, lines = _load_resume(out, detector, optimizer, config)
+    sampler = StepBatchSampler(len(train_set), config.batch_size, seed=config.seed, start_step=step)
+    progress = tqdm(
+        total=config.steps, initial=step, desc="pretrain grasp", unit="step", disable=not show_progress
+    )
     detector.train()
-    for step, batch in enumerate(DataLoader(train_set, batch_size=config.batch_size, sampler=sampler), 1):
+    loader = DataLoader(
+        train_set, batch_sampler=sampler, generator=torch.Generator().manual_seed(config.seed)
+    )
+    for batch in loader:  # (its own generator: iterating must not draw from the global RNG)
+        if step >= config.steps:
+            break
         batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
         loss, values = detector(batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
+        step += 1
         progress.update(1)
         progress.set_postfix(loss=f"{values['loss']:.3f}")
         if step % config.log_every == 0 or step == config.steps:
             lines.append(json.dumps({"step": step, **values}))
+        if step % config.checkpoint_every == 0 and step < config.steps:
+            _save_resume(out, detector, optimizer, step, lines, config)
     progress.close()
     return lines
 
