@@ -120,3 +120,21 @@ def test_train_errors_are_one_line(keyframe_tasks, tmp_path, capsys, arguments, 
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert err.startswith(f"aloha-gpa: error: {message}") and err.count("\n") == 1
+
+
+def test_eval_rerun_logs_views_heatmaps_labels_and_poses(trained_run, tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    run, _ = trained_run
+    path = tmp_path / "eval.rrd"
+    argv = ["eval", "--checkpoint", str(run), "--tasks", "push_buttons", "--episodes", "1"]
+    assert main([*argv, "--out", str(tmp_path / "eval"), "--rerun", str(path)]) == 0, capsys.readouterr().err
+    schema = RrdReader(path).store().schema()
+    assert "keyframe" in {column.name for column in schema.index_columns()}
+    entities = set(schema.entity_paths())
+    name = "/push_buttons_000"
+    expected = {f"{name}/world/{part}" for part in ("cloud", "predicted", "zoom_centre", "demo")}
+    for stage in ("coarse", "fine"):
+        for view in ("top", "front", "right"):
+            expected |= {f"{name}/{kind}/{stage}/{view}" for kind in ("views", "heatmaps", "labels")}
+    assert expected <= entities, sorted(expected - entities)
