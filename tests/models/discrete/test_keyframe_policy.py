@@ -7,6 +7,7 @@ from torch.utils.data import default_collate
 
 from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files
 from aloha_gpa.models.discrete.config import KeyframeConfig
+from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config
 from aloha_gpa.models.discrete.policy import KeyframePolicy
 from aloha_gpa.rotation_bins import quaternion_to_bins
 from models.discrete.conftest import TINY  # tests/ is on sys.path (rootdir conftest)
@@ -96,20 +97,26 @@ def test_bf16_loss_stays_close_to_fp32(dataset):
     assert policy(batch)[0].item() == pytest.approx(fp32, rel=0.03)
 
 
-@pytest.mark.parametrize("network", ["rvt2", "c2f_ram"])
+@pytest.mark.parametrize(
+    "network", ["rvt2", "c2f_ram", "gpa_rvt2", pytest.param("gpa_c2f_ram", marks=pytest.mark.slow)]
+)
 def test_overfits_a_handful_of_keyframes_of_two_tasks(network, dataset):
     """Six samples with distinct inputs (three per task), trained without noise: the coarse
     heatmaps peak at the label's peak (or its near-tied neighbour); with the fine stage zoomed at
     the keyframe (as in training) its argmax is exactly the label's (the centre pixel), the
     rotation bins, gripper and collision flags are exact, and the decoded point is within a fine
-    pixel. An odd resolution puts the zoom centre on a pixel centre."""
+    pixel. An odd resolution puts the zoom centre on a pixel centre. The GPA policies fuse an
+    untrained, frozen detector stage (what is tested is that the fusion still lets them fit)."""
     batch = batch_of(dataset, distinct_inputs(dataset, per_task=3))
     assert len(set(batch["task"].tolist())) == 2
     torch.manual_seed(0)
     sizes = {**TINY, "resolution": 15, "patch_size": 5}
-    config = KeyframeConfig(network=network, **sizes, **EXACT, augment_yaw_deg=0.0)
-    policy = KeyframePolicy(network, config)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    config = KeyframeConfig(network=network.removeprefix("gpa_"), **sizes, **EXACT, augment_yaw_deg=0.0)
+    grasp = (
+        KeyframeGraspDetector(detector_config(config)).frozen_stage() if network.startswith("gpa_") else None
+    )
+    policy = KeyframePolicy(network, config, grasp=grasp)
+    optimizer = torch.optim.Adam([p for p in policy.parameters() if p.requires_grad], lr=3e-3)
     policy.train()
     for _ in range(250):
         loss, _ = policy(batch)
