@@ -7,12 +7,15 @@ Used by ``aloha-gpa fps --policies rvt2 c2f_ram`` and ``benchmarks/policy_fps.py
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from functools import partial
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from aloha_gpa.evaluation.speed import time_calls
+from aloha_gpa.evaluation.speed import Latency
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config
 from aloha_gpa.models.discrete.policy import POLICY_BODIES, KeyframePolicy, is_gpa
@@ -44,6 +47,31 @@ def benchmark_keyframe_policy(
     return KeyframePolicy(network, config, bf16=bf16, grasp=grasp).to(device).eval()
 
 
+def interleaved_latencies(
+    calls: dict[str, Callable[[], object]], iterations: int, warmup: int = 2
+) -> dict[str, Latency]:
+    """Median / p95 of each call, timed in turns (A B C A B C ...) so drift on a shared machine
+    falls on all of them alike."""
+    if iterations < 1:
+        raise ValueError(f"iterations: expected >= 1, got {iterations}")
+    for call in calls.values():
+        for _ in range(warmup):
+            call()
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(iterations):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            times[name].append(time.perf_counter() - start)
+    result = {}
+    for name, values in times.items():
+        ordered = sorted(values)
+        result[name] = Latency(statistics.median(values), ordered[max(0, round(0.95 * len(ordered)) - 1)])
+    return result
+
+
 def keyframe_fps_rows(
     policies: Sequence[str],
     *,
@@ -53,20 +81,26 @@ def keyframe_fps_rows(
     device: torch.device | str = "cpu",
     show: bool = True,
 ) -> list[dict]:
-    """One row per (preset, precision, policy): latency, FPS and FLOPs of one keyframe prediction."""
+    """One row per (preset, precision, policy): latency, FPS and FLOPs of one keyframe prediction;
+    the policies of one preset and precision are timed in turns (:func:`interleaved_latencies`)."""
     rows = []
     for preset in presets:
         for precision in precisions:
             if precision not in ("fp32", "bf16"):
                 raise ValueError(f"precision: {precision!r}; allowed: ['fp32', 'bf16']")
-            for name in policies:
-                policy = benchmark_keyframe_policy(name, preset, bf16=precision == "bf16", device=device)
-                batch = random_keyframe_batch(policy.config, device)
-                with torch.inference_mode():
-                    latency = time_calls(lambda policy=policy, batch=batch: policy.predict(batch), iterations)
+            built = {
+                name: benchmark_keyframe_policy(name, preset, bf16=precision == "bf16", device=device)
+                for name in policies
+            }
+            batches = {name: random_keyframe_batch(policy.config, device) for name, policy in built.items()}
+            calls = {name: partial(built[name].predict, batches[name]) for name in built}
+            with torch.inference_mode():
+                latencies = interleaved_latencies(calls, iterations)
+            for name, policy in built.items():
                 counter = FlopCounterMode(display=False)
                 with counter:
-                    policy.predict(batch)
+                    policy.predict(batches[name])
+                latency = latencies[name]
                 row = {
                     "policy": name,
                     "preset": preset,
