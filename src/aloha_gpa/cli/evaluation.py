@@ -1,4 +1,5 @@
-"""``aloha-gpa eval``: a trained policy (or the scripted demos) in simulation, per-stage rates."""
+"""``aloha-gpa eval``: a trained policy (or the scripted demos) in simulation: ALOHA per-stage rates,
+Panda keyframe policies per task."""
 
 from __future__ import annotations
 

@@ -6,9 +6,9 @@ how the policy is built for training and rebuilt from a checkpoint:
 
 - ``chunk``: ``act``, ``ram``, ``gpa_act``, ``gpa_ram`` on one ALOHA data folder (a
   :class:`~aloha_gpa.data.Recording`, ``DemoDataset``, the train set's normaliser);
-- ``keyframe``: ``rvt2``, ``c2f_ram`` on Panda task folders (a
-  :class:`~aloha_gpa.data.keyframe_recording.KeyframeRecording`, ``KeyframeDataset``, sampled
-  task-uniformly, split per task).
+- ``keyframe``: ``rvt2``, ``c2f_ram``, ``c_ram``, ``gpa_rvt2``, ``gpa_c2f_ram`` on Panda task
+  folders (a :class:`~aloha_gpa.data.keyframe_recording.KeyframeRecording`, ``KeyframeDataset``,
+  sampled task-uniformly, split per task; the ``gpa_*`` with a pretrained keyframe detector).
 """
 
 from __future__ import annotations
@@ -49,6 +49,8 @@ class TrainingData:
 
 
 class Family(Protocol):
+    """What a policy family supplies to the trainer and to ``load_policy``."""
+
     name: str
     loss_label: str
 
