@@ -19,6 +19,7 @@ Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.pn
 from __future__ import annotations
 
 import argparse
+import json
 
 import torch
 
@@ -55,13 +56,32 @@ def encoder_latency(kind: str, tokens: int, bf16: bool, iterations: int) -> Late
         return time_calls(call, iterations)
 
 
-def plot(policy_rows: list[dict], encoder_rows: list[dict], path) -> None:
+def _grouped_bars(axis, rows: list[dict], group_of, title: str, xlabel: str) -> None:
+    """One group per ``group_of(row)`` (in first-seen order), one bar per precision, a legend."""
+    groups = list(dict.fromkeys(group_of(r) for r in rows))
+    precisions = list(dict.fromkeys(r["precision"] for r in rows))
+    width = 0.8 / len(precisions)
+    for index, precision in enumerate(precisions):
+        values = {group_of(r): r["median_ms"] for r in rows if r["precision"] == precision}
+        positions = [g + (index - (len(precisions) - 1) / 2) * width for g in range(len(groups))]
+        axis.bar(positions, [values.get(group, 0.0) for group in groups], width, label=precision)
+    axis.set_xticks(range(len(groups)), groups, rotation=45, ha="right", fontsize=8)
+    axis.set(ylabel="median ms (batch 1)", xlabel=xlabel, title=title)
+    axis.grid(alpha=0.3, axis="y")
+    axis.legend(fontsize=8)
+
+
+def plot(
+    policy_rows: list[dict], encoder_rows: list[dict], path, keyframe_rows: list[dict] | None = None
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    figure, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    panels = 3 if keyframe_rows else 2
+    figure, axes = plt.subplots(1, panels, figsize=(6 * panels, 4.8))
+    left = axes[0]
     for index, kind in enumerate(sorted({r["encoder"] for r in encoder_rows})):
         for precision, style in (("fp32", "-o"), ("bf16", "--s")):
             points = [
@@ -73,13 +93,11 @@ def plot(policy_rows: list[dict], encoder_rows: list[dict], path) -> None:
     left.set(xlabel="image tokens", ylabel="median ms (batch 1)", title="encoder only, 4 layers, d 512")
     left.grid(alpha=0.3)
     left.legend(fontsize=8)
-    labels = [f"{r['policy']}\n{r['cameras']} cam {r['precision']}" for r in policy_rows]
-    right.barh(range(len(policy_rows)), [r["median_ms"] for r in policy_rows],
-               color=[f"C{POLICY_NAMES.index(r['policy'].split('[')[0])}" for r in policy_rows])  # fmt: skip
-    right.set_yticks(range(len(policy_rows)), labels, fontsize=6)
-    right.invert_yaxis()
-    right.set(xlabel="median ms per chunk (batch 1)", title="select_action with a fresh chunk, 480x640")
-    right.grid(alpha=0.3, axis="x")
+    _grouped_bars(axes[1], policy_rows, lambda r: f"{r['policy']}, {r['cameras']} cam",
+                  "select_action with a fresh chunk, 480x640", "policy, cameras")  # fmt: skip
+    if keyframe_rows:
+        _grouped_bars(axes[2], keyframe_rows, lambda r: f"{r['policy']} ({r['preset']})",
+                      "one keyframe prediction", "keyframe policy (preset)")  # fmt: skip
     figure.tight_layout()
     figure.savefig(path, dpi=110)
 
@@ -91,7 +109,22 @@ def main() -> None:
     parser.add_argument("--n-cameras", type=int, nargs="+", default=[1, 4])
     parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400])
     parser.add_argument("--keyframe-presets", nargs="*", default=["paper", "cpu"])
+    parser.add_argument(
+        "--plot-only",
+        action="store_true",
+        help="redraw policy_fps.png from policy_fps.json, measuring nothing",
+    )
     args = parser.parse_args()
+    if args.plot_only:
+        payload = json.loads((RESULTS_DIR / "policy_fps.json").read_text())
+        plot(
+            payload["policies"],
+            payload["encoders"],
+            RESULTS_DIR / "policy_fps.png",
+            payload.get("keyframe_policies"),
+        )
+        print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
+        return
     torch.set_num_threads(args.threads)
 
     peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
@@ -152,7 +185,7 @@ def main() -> None:
     }
     print(f"machine: {info['cpu']}, {info['cores']} cores, {args.threads} torch threads, batch 1")
     print(f"wrote {write_result('policy_fps', payload)}")
-    plot(policy_rows, encoder_rows, RESULTS_DIR / "policy_fps.png")
+    plot(policy_rows, encoder_rows, RESULTS_DIR / "policy_fps.png", keyframe_rows)
     print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
 
 
