@@ -168,3 +168,36 @@ def test_cli_inspect_reports_and_fails_cleanly(tmp_path, episode_file):
     assert bad.returncode == 1
     assert bad.stderr.strip().count("\n") == 0 and "Traceback" not in bad.stderr
     assert "/action: expected shape (T, 14), found (12, 16)" in bad.stderr
+
+
+def test_streamed_episode_equals_the_whole_one_and_an_error_leaves_no_file(tmp_path):
+    from aloha_gpa.data.episode import EpisodeWriter
+
+    episode = synthetic_episode()
+    whole = read_episode(write_episode(tmp_path / "whole.hdf5", episode))
+    settings = {
+        "steps": len(episode),
+        "state_size": episode.qpos.shape[1],
+        "action_size": episode.action.shape[1],
+        "cameras": tuple(episode.images),
+        "image_size": next(iter(episode.images.values())).shape[1:3],
+    }
+    with EpisodeWriter(tmp_path / "streamed.hdf5", **settings) as writer:
+        for step in range(len(episode)):
+            writer.write_frames(step, {camera: frames[step] for camera, frames in episode.images.items()})
+        writer.finish(qpos=episode.qpos, qvel=episode.qvel, action=episode.action, reward=episode.reward,
+                      info=episode.info)  # fmt: skip
+    streamed = read_episode(tmp_path / "streamed.hdf5")
+    for key in ("qpos", "qvel", "action", "reward"):
+        np.testing.assert_array_equal(getattr(streamed, key), getattr(whole, key))
+    for camera in episode.images:
+        np.testing.assert_array_equal(streamed.images[camera], whole.images[camera])
+    assert (streamed.info.task, streamed.info.seed, streamed.info.max_stage) == (
+        whole.info.task,
+        whole.info.seed,
+        whole.info.max_stage,
+    )
+    with pytest.raises(RuntimeError), EpisodeWriter(tmp_path / "broken.hdf5", **settings) as writer:
+        writer.write_frames(0, {camera: frames[0] for camera, frames in episode.images.items()})
+        raise RuntimeError("the recording failed half way")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["streamed.hdf5", "whole.hdf5"]

@@ -194,38 +194,114 @@ def read_episode(path: str | os.PathLike, *, cameras: tuple[str, ...] | None = N
             raise EpisodeFormatError(f"{path}: data unreadable (truncated or corrupt: {error})") from None
 
 
+class EpisodeWriter:
+    """Writes one episode file while it is recorded, so camera frames go to disk as they come.
+
+    Every dataset is created up front (``steps`` long, in the layout ``write_episode`` always
+    wrote), frames are written one step at a time (:meth:`write_frames`), and :meth:`finish`
+    adds the per-step arrays and the metadata. The file is a temporary one renamed into place by
+    ``finish``; leaving the ``with`` block by an exception removes it, so no half-written episode
+    is ever left behind. Peak memory no longer grows with the episode's length or camera count.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        steps: int,
+        state_size: int,
+        action_size: int,
+        cameras: tuple[str, ...],
+        image_size: tuple[int, int],
+        compression: str = "lzf",
+        sim: bool = True,
+    ) -> None:
+        if compression not in schema.COMPRESSIONS:
+            raise ValueError(f"compression: {compression!r}; allowed: {list(schema.COMPRESSIONS)}")
+        self.path = Path(path)
+        self.steps = steps
+        self._temporary = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}")
+        self._file = h5py.File(self._temporary, "w", track_order=True)
+        kwargs = {"track_times": False}
+        file = self._file
+        file.attrs[schema.ATTR_SIM] = sim
+        file.create_dataset(schema.QPOS, (steps, state_size), np.float32, **kwargs)
+        file.create_dataset(schema.QVEL, (steps, state_size), np.float32, **kwargs)
+        file.create_group(schema.IMAGES, track_order=True)  # cameras keep their order
+        filter_ = None if compression == "none" else compression
+        self.images = {
+            camera: file.create_dataset(
+                f"{schema.IMAGES}/{camera}",
+                (steps, *image_size, 3),
+                np.uint8,
+                chunks=(1, *image_size, 3),
+                compression=filter_,
+                **kwargs,
+            )
+            for camera in cameras
+        }
+        file.create_dataset(schema.ACTION, (steps, action_size), np.float32, **kwargs)
+
+    def write_frames(self, step: int, frames: dict[str, np.ndarray]) -> None:
+        """Every camera's frame (H, W, 3) uint8 of ``step``."""
+        for camera, dataset in self.images.items():
+            dataset[step] = frames[camera]
+
+    def finish(
+        self,
+        *,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray | None = None,
+        info: EpisodeInfo | None = None,
+    ) -> Path:
+        """The per-step arrays and metadata; closes the file and renames it into place."""
+        file = self._file
+        file[schema.QPOS][...] = np.asarray(qpos, np.float32)
+        file[schema.QVEL][...] = np.asarray(qvel, np.float32)
+        file[schema.ACTION][...] = np.asarray(action, np.float32)
+        if reward is not None:
+            file.create_dataset(schema.REWARD, data=np.asarray(reward, np.uint8), track_times=False)
+        if info is not None:
+            _write_info(file, info)
+        file.close()
+        os.replace(self._temporary, self.path)
+        return self.path
+
+    def __enter__(self) -> EpisodeWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._file.id.valid:
+            self._file.close()
+        self._temporary.unlink(missing_ok=True)
+
+
 def write_episode(path: str | os.PathLike, episode: Episode, *, compression: str = "lzf") -> Path:
     """Write ``episode`` atomically (temporary file, then rename); returns the final path."""
-    path = Path(path)
-    if compression not in schema.COMPRESSIONS:
-        raise ValueError(f"compression: {compression!r}; allowed: {list(schema.COMPRESSIONS)}")
-    filter_ = None if compression == "none" else compression
-    temporary = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        with h5py.File(temporary, "w", track_order=True) as file:
-            file.attrs[schema.ATTR_SIM] = episode.sim
-            kwargs = {"track_times": False}
-            file.create_dataset(schema.QPOS, data=np.asarray(episode.qpos, np.float32), **kwargs)
-            file.create_dataset(schema.QVEL, data=np.asarray(episode.qvel, np.float32), **kwargs)
-            file.create_group(schema.IMAGES, track_order=True)  # cameras keep their order
-            for camera, frames in episode.images.items():
-                frames = np.asarray(frames, dtype=np.uint8)
-                file.create_dataset(
-                    f"{schema.IMAGES}/{camera}",
-                    data=frames,
-                    chunks=(1, *frames.shape[1:]),
-                    compression=filter_,
-                    **kwargs,
-                )
-            file.create_dataset(schema.ACTION, data=np.asarray(episode.action, np.float32), **kwargs)
-            if episode.reward is not None:
-                file.create_dataset(schema.REWARD, data=np.asarray(episode.reward, np.uint8), **kwargs)
-            if episode.info is not None:
-                _write_info(file, episode.info)
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
-    return path
+    images = {camera: np.asarray(frames, dtype=np.uint8) for camera, frames in episode.images.items()}
+    shape = next(iter(images.values())).shape[1:3] if images else (0, 0)
+    steps, state_size = np.shape(episode.qpos)
+    with EpisodeWriter(
+        path,
+        steps=steps,
+        state_size=state_size,
+        action_size=np.shape(episode.action)[1],
+        cameras=tuple(images),
+        image_size=shape,
+        compression=compression,
+        sim=episode.sim,
+    ) as writer:
+        for camera, frames in images.items():
+            writer.images[camera][...] = frames
+        return writer.finish(
+            qpos=episode.qpos,
+            qvel=episode.qvel,
+            action=episode.action,
+            reward=episode.reward,
+            info=episode.info,
+        )
 
 
 def _write_info(file: h5py.File, info: EpisodeInfo) -> None:

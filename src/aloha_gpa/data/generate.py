@@ -30,7 +30,7 @@ from tqdm import tqdm
 from aloha_gpa import batch as keys
 from aloha_gpa import envs
 from aloha_gpa.data import schema
-from aloha_gpa.data.episode import Episode, EpisodeFormatError, EpisodeInfo, summarize_episode, write_episode
+from aloha_gpa.data.episode import EpisodeFormatError, EpisodeInfo, EpisodeWriter, summarize_episode
 from aloha_gpa.data.grasps import grasp_events
 from aloha_gpa.data.recordings import MANIFEST
 from aloha_gpa.data.scripted import POLICIES
@@ -161,51 +161,59 @@ def joint_action(ee_observation: dict[str, np.ndarray]) -> np.ndarray:
     return action
 
 
-def record_episode(config: GenerateConfig, rollout: ScriptedRollout) -> Episode:
-    """Replay ``rollout`` in the joint scene with the cameras on and collect the episode."""
+def record_episode(config: GenerateConfig, rollout: ScriptedRollout, path: Path) -> EpisodeInfo:
+    """Replay ``rollout`` in the joint scene with the cameras on, streaming the frames into the
+    episode file ``path`` (``EpisodeWriter``: atomic, memory independent of length and cameras)."""
     env = _environment(config.env)
     time_step = _reset(env, rollout.seed)
     steps, state_size = len(rollout.actions), config.env.state_size
     qpos, qvel = np.empty((steps, state_size)), np.empty((steps, state_size))
-    height, width = config.env.image_size
-    images = {camera: np.empty((steps, height, width, 3), np.uint8) for camera in config.env.cameras}
     reward = np.empty(steps, np.uint8)
-    for t, action in enumerate(rollout.actions):
-        observation = time_step.observation
-        qpos[t], qvel[t] = observation[keys.QPOS], observation[keys.QVEL]
-        for camera in config.env.cameras:
-            images[camera][t] = observation[keys.IMAGES][camera]
-        time_step = env.step(action)
-        reward[t] = int(time_step.reward)
-    progress = env.task.progress
-    if progress.max_stage != rollout.max_stage:
-        raise RuntimeError(f"seed {rollout.seed}: the rendered replay differs from the state-only replay")
-    info = EpisodeInfo(
-        task=config.env.task,
-        control_hz=config.env.control_hz,
-        seed=rollout.seed,
-        physics=config.env.physics,
-        initial_env_state=rollout.initial_env_state,
-        success=progress.success,
-        strict_success=progress.strict_success,
-        max_stage=progress.max_stage,
-        grasp_steps=grasp_events(rollout.actions),
-    )
-    return Episode(qpos=qpos, qvel=qvel, action=rollout.actions, images=images, reward=reward, info=info)
+    with EpisodeWriter(
+        path,
+        steps=steps,
+        state_size=state_size,
+        action_size=rollout.actions.shape[1],
+        cameras=config.env.cameras,
+        image_size=config.env.image_size,
+        compression=config.compression,
+    ) as writer:
+        for t, action in enumerate(rollout.actions):
+            observation = time_step.observation
+            qpos[t], qvel[t] = observation[keys.QPOS], observation[keys.QVEL]
+            writer.write_frames(t, observation[keys.IMAGES])
+            time_step = env.step(action)
+            reward[t] = int(time_step.reward)
+        progress = env.task.progress
+        if progress.max_stage != rollout.max_stage:
+            raise RuntimeError(f"seed {rollout.seed}: the rendered replay differs from the state-only replay")
+        info = EpisodeInfo(
+            task=config.env.task,
+            control_hz=config.env.control_hz,
+            seed=rollout.seed,
+            physics=config.env.physics,
+            initial_env_state=rollout.initial_env_state,
+            success=progress.success,
+            strict_success=progress.strict_success,
+            max_stage=progress.max_stage,
+            grasp_steps=grasp_events(rollout.actions),
+        )
+        writer.finish(qpos=qpos, qvel=qvel, action=rollout.actions, reward=reward, info=info)
+    return info
 
 
 def _record_job(job: tuple[GenerateConfig, int, ScriptedRollout]) -> RecordedEpisode:
     config, index, rollout = job
     start = time.perf_counter()
-    episode = record_episode(config, rollout)
-    path = write_episode(config.out / schema.episode_filename(index), episode, compression=config.compression)
+    path = config.out / schema.episode_filename(index)
+    info = record_episode(config, rollout, path)
     return RecordedEpisode(
         index=index,
         seed=rollout.seed,
         file=path.name,
-        success=episode.info.success,
-        strict_success=episode.info.strict_success,
-        max_stage=episode.info.max_stage,
+        success=info.success,
+        strict_success=info.strict_success,
+        max_stage=info.max_stage,
         seconds=time.perf_counter() - start,
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
