@@ -138,3 +138,34 @@ def test_eval_rerun_logs_views_heatmaps_labels_and_poses(trained_run, tmp_path, 
         for view in ("top", "front", "right"):
             expected |= {f"{name}/{kind}/{stage}/{view}" for kind in ("views", "heatmaps", "labels")}
     assert expected <= entities, sorted(expected - entities)
+
+
+def test_sigterm_stops_after_a_step_with_the_checkpoint_saved(keyframe_tasks, tmp_path):
+    """A run told to stop (SIGTERM) finishes its step, saves checkpoints/last there and exits 0;
+    a resume continues from that step (exactness of resume itself: test_resume_continues_exactly)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    argv = [sys.executable, "-m", "aloha_gpa.cli", "train", "--policy", "rvt2", "--data", str(keyframe_tasks),
+            "--preset", "smoke", "--steps", "400", "--out", str(run)]  # fmt: skip
+    process = subprocess.Popen(
+        argv, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.PIPE, text=True
+    )
+    metrics = run / "metrics.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (
+        metrics.is_file() and len(metrics.read_text().splitlines()) >= 4
+    ):
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    out, _ = process.communicate(timeout=120)
+    assert process.returncode == 0 and "stopped by SIGTERM at step" in out
+    step = json.loads((run / "checkpoints" / "last" / "trainer.json").read_text())["step"]
+    assert 3 <= step < 400
+    config = load_run_config(run)
+    config.steps = step + 2
+    assert train(config, resume=True, show_progress=False).step == step + 2

@@ -283,6 +283,9 @@ def _run_train(args: argparse.Namespace) -> None:
     else:
         config = _chunk_config(args)
     summary = train(config, resume=args.resume is not None)
+    if summary.stopped:
+        print(f"stopped by SIGTERM at step {summary.step} (checkpoints/last); continue with: "
+              f"aloha-gpa train --resume {summary.run}")  # fmt: skip
     best = f"{summary.best_val_loss:.4f}" if summary.best_val_loss is not None else "-"
     print(
         f"trained {config.policy} to step {summary.step} in {summary.seconds / 60:.1f} min "

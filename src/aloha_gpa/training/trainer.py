@@ -16,6 +16,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +62,7 @@ class TrainSummary:
     best_val_loss: float | None
     seconds: float
     seconds_per_step: float
+    stopped: bool = False  # by SIGTERM before ``steps``; ``checkpoints/last`` holds ``step``
 
 
 @dataclass
@@ -205,7 +208,7 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
     """
     started = time.perf_counter()
     run = _set_up(config, resume)
-    first_step, loss = run.step, float("nan")
+    first_step = run.step
     progress = tqdm(
         total=config.steps,
         initial=run.step,
@@ -215,6 +218,51 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
     )
     run.policy.train()
     loop_started = time.perf_counter()
+    stop = _StopOnSigterm(enabled=run.dist.world_size == 1)
+    with stop:
+        loss = _loop(run, progress, stop, started)
+    progress.close()
+    seconds = time.perf_counter() - loop_started
+    if run.dist.world_size > 1:
+        dist.barrier()
+    return TrainSummary(
+        run=run.folder,
+        policy=run.policy,
+        step=run.step,
+        train_loss=loss,
+        best_val_loss=run.best_val,
+        seconds=time.perf_counter() - started,
+        seconds_per_step=seconds / max(1, run.step - first_step),
+        stopped=stop.requested,
+    )
+
+
+class _StopOnSigterm:
+    """SIGTERM (a scheduler's or a session's end) as a request to stop after the current step:
+    the loop then saves ``checkpoints/last`` and returns, so a resume loses nothing. Single-process
+    runs only (DDP ranks would see it at different steps); elsewhere SIGTERM keeps its default."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.requested = False
+        self._previous: Any = None
+
+    def _request(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def __enter__(self) -> _StopOnSigterm:
+        if self.enabled:
+            self._previous = signal.signal(signal.SIGTERM, self._request)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.enabled:
+            signal.signal(signal.SIGTERM, self._previous)
+
+
+def _loop(run: _Run, progress: tqdm, stop: _StopOnSigterm, started: float) -> float:
+    """Steps until ``config.steps`` or a stop request; returns the last training loss."""
+    config, loss = run.config, float("nan")
     for batch in run.loader:
         values = _optimizer_step(run, batch)
         loss = values["loss"]
@@ -229,19 +277,11 @@ def train(config: TrainConfig, *, resume: bool = False, show_progress: bool = Tr
         progress.set_postfix(loss=f"{loss:.3f}", val=best)
         if run.step >= config.steps:
             break
-    progress.close()
-    seconds = time.perf_counter() - loop_started
-    if run.dist.world_size > 1:
-        dist.barrier()
-    return TrainSummary(
-        run=run.folder,
-        policy=run.policy,
-        step=run.step,
-        train_loss=loss,
-        best_val_loss=run.best_val,
-        seconds=time.perf_counter() - started,
-        seconds_per_step=seconds / max(1, run.step - first_step),
-    )
+        if stop.requested:
+            if run.dist.main:
+                _save_progress(run)
+            break
+    return loss
 
 
 def _recording(config: TrainConfig, resume: bool) -> Any:
