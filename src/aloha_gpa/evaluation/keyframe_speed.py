@@ -7,7 +7,6 @@ Used by ``aloha-gpa fps --policies rvt2 c2f_ram`` and ``benchmarks/policy_fps.py
 
 from __future__ import annotations
 
-import statistics
 import time
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -18,7 +17,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from aloha_gpa.evaluation.speed import Latency
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config
-from aloha_gpa.models.discrete.policy import POLICY_BODIES, KeyframePolicy, is_gpa
+from aloha_gpa.models.discrete.policy import KeyframePolicy, is_gpa, keyframe_config
 from aloha_gpa.training.config import preset_keyframe_model
 
 
@@ -42,7 +41,7 @@ def benchmark_keyframe_policy(
     """A randomly initialised keyframe policy of ``preset``'s sizes, in eval mode on ``device``."""
     torch.manual_seed(seed)
     sizes = preset_keyframe_model(preset)
-    config = KeyframeConfig(network=POLICY_BODIES[network], coarse_only=network == "c_ram", **sizes)
+    config = keyframe_config(network, **sizes)
     grasp = KeyframeGraspDetector(detector_config(config)).frozen_stage() if is_gpa(network) else None
     return KeyframePolicy(network, config, bf16=bf16, grasp=grasp).to(device).eval()
 
@@ -65,11 +64,7 @@ def interleaved_latencies(
             if torch.cuda.is_available():
                 torch.cuda.synchronize()
             times[name].append(time.perf_counter() - start)
-    result = {}
-    for name, values in times.items():
-        ordered = sorted(values)
-        result[name] = Latency(statistics.median(values), ordered[max(0, round(0.95 * len(ordered)) - 1)])
-    return result
+    return {name: Latency.of(values) for name, values in times.items()}
 
 
 def keyframe_fps_rows(

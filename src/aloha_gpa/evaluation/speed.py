@@ -37,6 +37,12 @@ class Latency:
     def fps(self) -> float:
         return 1.0 / self.median_s
 
+    @classmethod
+    def of(cls, times: list[float]) -> Latency:
+        """The median and 95th percentile of measured ``times`` (seconds)."""
+        ordered = sorted(times)
+        return cls(statistics.median(times), ordered[max(0, round(0.95 * len(ordered)) - 1)])
+
 
 def time_calls(call, iterations: int, warmup: int = 2) -> Latency:
     """Median / p95 wall time of ``call()``, after ``warmup`` untimed calls."""
@@ -51,8 +57,7 @@ def time_calls(call, iterations: int, warmup: int = 2) -> Latency:
         if torch.cuda.is_available():
             torch.cuda.synchronize()
         times.append(time.perf_counter() - start)
-    ordered = sorted(times)
-    return Latency(statistics.median(times), ordered[max(0, round(0.95 * len(ordered)) - 1)])
+    return Latency.of(times)
 
 
 def random_observation(

@@ -19,7 +19,7 @@ from aloha_gpa.data.keyframe_recording import read_keyframe_recording
 from aloha_gpa.data.recordings import read_recording
 from aloha_gpa.models import POLICY_NAMES, ACTConfig, InferenceConfig, PolicyConfig
 from aloha_gpa.models.discrete.config import KeyframeConfig
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES, POLICY_BODIES
+from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES, keyframe_config
 
 PRESETS = ("paper", "cpu", "smoke")
 """``paper``: ACT's hyper-parameters at 480x640, for a GPU. ``cpu``: a smaller model on 120x160
@@ -303,9 +303,7 @@ def make_keyframe_train_config(
         **preset_keyframe_model(preset),
         **(model_overrides or {}),
     }
-    if policy not in POLICY_BODIES:
-        raise ValueError(f"policy: unknown keyframe policy {policy!r}; allowed: {list(POLICY_BODIES)}")
-    model = KeyframeConfig(network=POLICY_BODIES[policy], coarse_only=policy == "c_ram", **model_values)
+    model = keyframe_config(policy, **model_values)
     training = {**_KEYFRAME_TRAINING[preset], **{k: v for k, v in overrides.items() if v is not None}}
     return TrainConfig(
         policy=policy,

@@ -116,7 +116,7 @@ def test_plofusion_meets_each_pixel_with_the_grasp_feature_of_the_same_pixel(key
         torch.randn(2, 3, 10, 16, 16),
         StageOutput(torch.zeros(2, 3, 16, 16), torch.randn(2, 3, channels, 4, 4)),
     )
-    run = _Pass(output, views, output, views, torch.zeros(2, 3))
+    run = _Pass(output, views, output, views, torch.zeros(2, 3))  # (a fine pass: same views)
     proprio, descriptions = torch.zeros(2, 4), ["a", "b"]
     policy._head_features(run, torch.zeros(2, 3), proprio, descriptions)
     grasp = policy.network.grasp(views, proprio, descriptions)

@@ -30,6 +30,7 @@ collision cross entropies, all weight 1. In training the batch is SE(3)-augmente
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -72,6 +73,14 @@ def is_gpa(name: str) -> bool:
     return name.startswith("gpa_")
 
 
+def keyframe_config(policy: str, **values: Any) -> KeyframeConfig:
+    """The :class:`KeyframeConfig` of keyframe policy ``policy`` (its stage body; ``c_ram``:
+    coarse only) with ``values`` for the other fields."""
+    if policy not in POLICY_BODIES:
+        raise ValueError(f"policy: unknown keyframe policy {policy!r}; allowed: {list(POLICY_BODIES)}")
+    return KeyframeConfig(network=POLICY_BODIES[policy], coarse_only=policy == "c_ram", **values)
+
+
 class FrozenGraspStage(nn.Module):
     """A pretrained grasp detector's language encoder and fine stage, frozen (no gradient, eval mode).
 
@@ -101,7 +110,6 @@ class KeyframeNetwork(nn.Module):
 
     def __init__(self, config: KeyframeConfig, grasp: FrozenGraspStage | None = None) -> None:
         super().__init__()
-        self.config = config
         self.language = build_language_encoder(
             config.language, config.language_width, config.max_tokens, config.clip_weights
         )
@@ -166,9 +174,7 @@ class _Pass:
     coarse_views: Tensor
     head_output: StageOutput  # the fine stage's (coarse-only: the coarse stage's)
     head_views: Tensor
-    centre: Tensor  # the zoom centre, cube frame (coarse-only: zeros)
-    fine: StageOutput | None = None
-    fine_views: Tensor | None = None
+    centre: Tensor  # the zoom centre, cube frame (coarse-only: zeros in training, the coarse point)
 
 
 class CoarseToFine(nn.Module):
@@ -245,19 +251,19 @@ class CoarseToFine(nn.Module):
             centre = target + (torch.rand_like(target) * 2 - 1) * spread
         fine_views = self.render(zoom(scene.points, centre, self.config.zoom_factor), scene)
         fine = self.run_stage(self.network.fine, fine_views, proprio, language)
-        return _Pass(coarse, views, fine, fine_views, centre, fine, fine_views)
+        return _Pass(coarse, views, fine, fine_views, centre)
 
     def heatmap_losses(self, run: _Pass, target: Tensor) -> tuple[Tensor, Tensor]:
         """Per-sample soft-label CE of the coarse and the fine stage (B,), averaged over views."""
         coarse = heatmap_loss(run.coarse.heatmaps, self.targets(target), reduction="none")
-        if run.fine is None:
+        if self.network.fine is None:
             return coarse, torch.zeros_like(coarse)
         fine_target = self.config.zoom_factor * (target - run.centre)
-        return coarse, heatmap_loss(run.fine.heatmaps, self.targets(fine_target), reduction="none")
+        return coarse, heatmap_loss(run.head_output.heatmaps, self.targets(fine_target), reduction="none")
 
     def head_location(self, run: _Pass, target: Tensor) -> Tensor:
         """The target in the head stage's frame (cube, or zoomed around the centre)."""
-        return target if run.fine is None else self.config.zoom_factor * (target - run.centre)
+        return target if self.network.fine is None else self.config.zoom_factor * (target - run.centre)
 
     def decode_pass(
         self, scene: Scene, proprio: Tensor, language: Tensor, zoom_centre: Tensor | None
@@ -273,7 +279,7 @@ class CoarseToFine(nn.Module):
         fine = self.run_stage(self.network.fine, fine_views, proprio, language)
         fine_point = decode(fine.heatmaps)
         cube_point = unzoom(fine_point[:, None], centre, self.config.zoom_factor)[:, 0]
-        return _Pass(coarse, views, fine, fine_views, centre, fine, fine_views), fine_point, cube_point
+        return _Pass(coarse, views, fine, fine_views, centre), fine_point, cube_point
 
     @torch.no_grad()
     def label_heatmaps(self, position: Tensor, zoom_centre: Tensor) -> tuple[Tensor, Tensor]:
