@@ -169,3 +169,25 @@ def test_sigterm_stops_after_a_step_with_the_checkpoint_saved(keyframe_tasks, tm
     config = load_run_config(run)
     config.steps = step + 2
     assert train(config, resume=True, show_progress=False).step == step + 2
+
+
+def test_an_interrupted_evaluation_resumes_from_its_journal(trained_run, tmp_path):
+    from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes
+
+    run, _ = trained_run
+    policy, info = load_policy(run)
+    journal = tmp_path / "episodes.jsonl"
+    settings = {"tasks": ["push_buttons"], "episodes": 2, "show_progress": False, "journal": journal}
+    straight = evaluate_keyframes(policy, info, **settings)
+    header, first, _ = journal.read_text().splitlines()
+    journal.write_text(f"{header}\n{first}\n{first[:10]}")  # killed while writing episode 2
+    resumed = evaluate_keyframes(policy, info, **settings)
+    assert resumed.records[0] == straight.records[0]  # taken from the journal, seconds and all
+
+    def outcome(record):
+        return record.task, record.index, record.seed, record.success, record.keyframes, record.failure
+
+    assert [outcome(r) for r in resumed.records] == [outcome(r) for r in straight.records]
+    assert len(journal.read_text().splitlines()) == 3
+    with pytest.raises(ValueError, match="journal of another evaluation"):
+        evaluate_keyframes(policy, info, **{**settings, "seed": 7})

@@ -158,7 +158,7 @@ def _keyframe_tasks(args: argparse.Namespace, trained: tuple[str, ...]) -> list[
 def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
     import torch
 
-    from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes
+    from aloha_gpa.evaluation.keyframe_eval import JOURNAL_FILE, evaluate_keyframes
 
     flags = {"--task": args.task, "--hz": args.hz, "--envs": args.num_envs != 1, "--video": args.video}
     flags["--fast-render"] = args.fast_render
@@ -168,14 +168,16 @@ def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
     tasks = _keyframe_tasks(args, info["tasks"])
     policy.to("cuda" if torch.cuda.is_available() else "cpu")
     settings = {"tasks": tasks, "episodes": args.episodes, "seed": args.seed}
+    out = args.out or Path("outputs") / "eval" / args.checkpoint.resolve().name
     if args.rerun is None:
-        result = evaluate_keyframes(policy, info, **settings)
+        result = evaluate_keyframes(policy, info, journal=out / JOURNAL_FILE, **settings)
     else:
         from aloha_gpa.viz_keyframes import KeyframeRolloutLogger
 
+        # A recording holds every episode, so an evaluation with --rerun starts afresh.
         with KeyframeRolloutLogger(args.rerun, policy) as logger:
             result = evaluate_keyframes(policy, info, logger=logger, **settings)
-    path = result.write(args.out or Path("outputs") / "eval" / args.checkpoint.resolve().name)
+    path = result.write(out)
     print(result.format_table())
     print(f"eval_info.json: {path}")
     if args.rerun is not None:

@@ -5,10 +5,16 @@ variations too); each episode runs until success, a failed move, or ``MAX_KEYFRA
 RLBench repeats an evaluation because its planner is random; ours is deterministic per seed, so an
 interval narrows with more seeds, not repeats. Rates carry 95% Wilson intervals; the average is
 the mean of the per-task rates (RVT's number), with the pooled count's interval beside it.
+
+An evaluation of hundreds of episodes takes most of an hour on a laptop CPU, so each finished
+episode is appended to a journal (``episodes.jsonl`` beside ``eval_info.json``); a rerun of the same
+checkpoint and seed takes the journal's episodes and runs only the missing ones, and since every
+episode is deterministic in its seed the result is the one an uninterrupted run gives.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -106,6 +112,56 @@ class KeyframeEvalResult:
         return "\n".join(lines)
 
 
+JOURNAL_FILE = "episodes.jsonl"
+
+
+class EpisodeJournal:
+    """The finished episodes of one evaluation, one JSON line each, so an interrupted run resumes.
+
+    The first line names the evaluation (policy, checkpoint, step, first seed); a journal of another
+    evaluation is refused rather than mixed in. A line cut short by a kill is ignored.
+    """
+
+    def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
+        self.path = Path(path)
+        self.done: dict[tuple[str, int], KeyframeEpisodeRecord] = {}
+        if self.path.is_file():
+            lines = self.path.read_text().splitlines()
+            found = self._parse(lines[0]) if lines else None
+            if found is not None and found != header:
+                raise ValueError(
+                    f"{self.path}: journal of another evaluation ({found}), not {header}; "
+                    "remove it or choose another --out"
+                )
+            for line in lines[1:]:
+                fields = self._parse(line)
+                if fields is not None:
+                    record = KeyframeEpisodeRecord(**fields)
+                    self.done[(record.task, record.index)] = record
+            if found is not None:
+                self._rewrite(header)
+                return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._rewrite(header)
+
+    @staticmethod
+    def _parse(line: str) -> dict[str, Any] | None:
+        try:
+            return json.loads(line)
+        except json.JSONDecodeError:
+            return None
+
+    def _rewrite(self, header: dict[str, Any]) -> None:
+        """The header and the complete records only (drops a cut-off last line)."""
+        lines = [json.dumps(header)] + [json.dumps(asdict(record)) for record in self.done.values()]
+        self.path.write_text("\n".join(lines) + "\n")
+
+    def append(self, record: KeyframeEpisodeRecord) -> None:
+        with self.path.open("a") as journal:
+            journal.write(json.dumps(asdict(record)) + "\n")
+        self.done[(record.task, record.index)] = record
+
+
 def observation_batch(
     observation: dict, description: str, policy: KeyframePolicy, rng: np.random.Generator
 ) -> dict[str, Any]:
@@ -167,8 +223,13 @@ def evaluate_keyframes(
     seed: int = 1000,
     logger: KeyframeStepLogger | None = None,
     show_progress: bool = True,
+    journal: str | Path | None = None,
 ) -> KeyframeEvalResult:
-    """Evaluate ``policy`` (from ``load_policy``, with its ``info``) on ``tasks``, ``episodes`` each."""
+    """Evaluate ``policy`` (from ``load_policy``, with its ``info``) on ``tasks``, ``episodes`` each.
+
+    With ``journal`` (a path), finished episodes found there are taken as they are and every new
+    one is appended, so an interrupted evaluation continues where it stopped.
+    """
     from aloha_gpa import envs
     from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
 
@@ -179,21 +240,40 @@ def evaluate_keyframes(
         raise ValueError(f"tasks: {unknown} not trained on; the checkpoint knows {list(info['tasks'])}")
     recorded = info["env"]
     result = KeyframeEvalResult(info["policy"], info["checkpoint"], seed)
+    checkpoint = str(Path(info["checkpoint"]).resolve())
+    header = {"policy": info["policy"], "checkpoint": checkpoint, "step": info["step"], "first_seed": seed}
+    done = EpisodeJournal(journal, header) if journal is not None else None
     progress = tqdm(total=len(tasks) * episodes, desc="eval", unit="episode", disable=not show_progress)
     for task in tasks:
-        env = KeyframeEnv(
-            task, cameras=policy.config.cameras, image_size=recorded.image_size, render=recorded.render
-        )
+        env = None
         count = envs.suite_of(task).variation_count(task)
         for index in range(episodes):
-            record = run_episode(
-                policy, env, task=task, index=index, seed=seed + index, variation=index % count, logger=logger
-            )
+            record = done.done.get((task, index)) if done is not None else None
+            if record is None:
+                if env is None:
+                    env = KeyframeEnv(
+                        task,
+                        cameras=policy.config.cameras,
+                        image_size=recorded.image_size,
+                        render=recorded.render,
+                    )
+                record = run_episode(
+                    policy,
+                    env,
+                    task=task,
+                    index=index,
+                    seed=seed + index,
+                    variation=index % count,
+                    logger=logger,
+                )
+                if done is not None:
+                    done.append(record)
             result.records.append(record)
             progress.update(1)
             progress.set_postfix(
                 task=task, success=f"{sum(r.success for r in result.records)}/{len(result.records)}"
             )
-        env.close()
+        if env is not None:
+            env.close()
     progress.close()
     return result
