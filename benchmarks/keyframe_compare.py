@@ -56,7 +56,8 @@ def pretrain(root: Path, args: argparse.Namespace) -> None:
     if (out / "model.safetensors").is_file():
         return
     argv = ["pretrain-grasp", "--data", str(root / "data"), "--tasks", *args.tasks, "--preset", args.preset]
-    run_command([*argv, "--out", str(out)], os.cpu_count() or 1, root / "logs" / "pretrain_grasp.log")
+    threads = max(1, (os.cpu_count() or 1) // args.jobs)  # --jobs: how many runs share the machine
+    run_command([*argv, "--out", str(out)], threads, root / "logs" / "pretrain_grasp.log")
 
 
 def train(root: Path, args: argparse.Namespace) -> None:

@@ -5,7 +5,9 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
    paper-size ACT (d 512, 8 heads, FFN 3200, 4 encoder layers, k = 100; RAM 4 layers), 480x640
    images, one camera and four, fp32 and bf16 autocast, batch 1.
 2. Encoder only (4 layers, d 512): ACT's transformer encoder vs RAM (Mamba, Mamba-2) on 300 to
-   2400 image tokens (1 to 8 views of 300) plus the 2 prefix tokens.
+   9600 image tokens (1 to 32 views of 300) plus the 2 prefix tokens; at each token count and
+   precision the three encoders are timed in turns, and the plot's log-log axes show the slopes
+   (attention's quadratic term against the scans' linear one) and where they cross.
 3. This machine's measured matmul peak (2048^3, fp32 and bf16) and each policy's achieved rate.
 4. The keyframe policies ``rvt2`` and ``c2f_ram``: one keyframe prediction (both renders, both
    stages, both decodes, the heads) at the ``paper`` and ``cpu`` presets, fp32 and bf16, batch 1.
@@ -13,7 +15,7 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
 Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``.
 
     python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--n-cameras 1 4]
-        [--tokens 300 600 1200 2400] [--keyframe-presets paper cpu]
+        [--tokens 300 600 1200 2400 4800 9600] [--keyframe-presets paper cpu]
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import json
 import torch
 
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
-from aloha_gpa.evaluation.speed import Latency, fps_rows, matmul_peak, time_calls
+from aloha_gpa.evaluation.speed import Latency, fps_rows, interleaved_latencies, matmul_peak
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.ram import RAMEncoder
 from aloha_gpa.models.transformer import TransformerEncoder
@@ -33,27 +35,34 @@ from common import RESULTS_DIR, machine, write_result
 D_MODEL, LAYERS, HEADS, FFN, TOKENS_PER_VIEW = 512, 4, 8, 3200, 300
 
 
-def encoder_latency(kind: str, tokens: int, bf16: bool, iterations: int) -> Latency:
-    """Latency of one encoder over 2 prefix tokens + ``tokens`` image tokens (views of 300)."""
+ENCODERS = ("transformer", "ram_mamba", "ram_mamba2")
+
+
+def build_encoder(kind: str, tokens: int) -> torch.nn.Module:
+    """One of :data:`ENCODERS` for 2 prefix tokens + ``tokens`` image tokens (views of 300)."""
     torch.manual_seed(0)
     if kind == "transformer":
-        encoder = TransformerEncoder(LAYERS, D_MODEL, HEADS, FFN, 0.1)
-    else:
-        mixer = kind.removeprefix("ram_")
-        encoder = RAMEncoder(
-            D_MODEL, n_views=tokens // TOKENS_PER_VIEW, n_layers=LAYERS, n_heads=HEADS,
-            dim_feedforward=FFN, mixer=mixer,
-        )  # fmt: skip
-    encoder.eval()
+        return TransformerEncoder(LAYERS, D_MODEL, HEADS, FFN, 0.1).eval()
+    return RAMEncoder(
+        D_MODEL, n_views=tokens // TOKENS_PER_VIEW, n_layers=LAYERS, n_heads=HEADS,
+        dim_feedforward=FFN, mixer=kind.removeprefix("ram_"),
+    ).eval()  # fmt: skip
+
+
+def encoder_latencies(tokens: int, bf16: bool, iterations: int) -> dict[str, Latency]:
+    """Latency of each of :data:`ENCODERS` on ``tokens`` image tokens, timed in turns."""
     x = torch.randn(1, 2 + tokens, D_MODEL)
     pos = torch.randn(2 + tokens, D_MODEL)
 
-    def call() -> None:
-        with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
-            encoder(x, pos)
+    def call_of(encoder: torch.nn.Module):
+        def call() -> None:
+            with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+                encoder(x, pos)
 
-    with torch.inference_mode():
-        return time_calls(call, iterations)
+        return call
+
+    calls = {kind: call_of(build_encoder(kind, tokens)) for kind in ENCODERS}
+    return interleaved_latencies(calls, iterations)
 
 
 def _grouped_bars(axis, rows: list[dict], group_of, title: str, xlabel: str) -> None:
@@ -91,7 +100,8 @@ def plot(
             ]
             left.plot(*zip(*points, strict=True), style, color=f"C{index}", label=f"{kind} {precision}")
     left.set(xlabel="image tokens", ylabel="median ms (batch 1)", title="encoder only, 4 layers, d 512")
-    left.grid(alpha=0.3)
+    left.set(xscale="log", yscale="log")
+    left.grid(alpha=0.3, which="both")
     left.legend(fontsize=8)
     _grouped_bars(axes[1], policy_rows, lambda r: f"{r['policy']}, {r['cameras']} cam",
                   "select_action with a fresh chunk, 480x640", "policy, cameras")  # fmt: skip
@@ -102,12 +112,62 @@ def plot(
     figure.savefig(path, dpi=110)
 
 
+def policy_latency_rows(args: argparse.Namespace, peaks: dict[str, float]) -> list[dict]:
+    """``select_action`` latency of every policy (and the Mamba-2 RAMs), with FLOP rates."""
+    policy_rows = []
+    for mixer, names in (("mamba", POLICY_NAMES), ("mamba2", ("ram", "gpa_ram"))):
+        rows = fps_rows(
+            names, cameras=args.n_cameras, ram_mixer=mixer, iterations=args.iterations, show=False
+        )
+        for row in rows:
+            if mixer != "mamba":
+                row["policy"] = f"{row['policy']}[{mixer}]"
+            achieved = row["gflop_per_chunk"] * 1e9 / (row["median_ms"] / 1e3)
+            row["achieved_gflops"] = achieved / 1e9
+            row["fraction_of_peak"] = achieved / peaks[row["precision"]]
+            print(
+                f"{row['policy']:<16} cams {row['cameras']} {row['precision']}  "
+                f"median {row['median_ms']:8.1f} ms  "
+                f"p95 {row['p95_ms']:8.1f} ms  {row['fps']:6.2f} FPS  {row['gflop_per_chunk']:6.1f} GFLOP  "
+                f"{row['achieved_gflops']:6.0f} GFLOP/s ({row['fraction_of_peak']:.0%} of peak)",
+                flush=True,
+            )
+        policy_rows += rows
+    policy_rows.sort(key=lambda r: (r["cameras"], r["precision"] != "fp32", r["policy"]))
+    return policy_rows
+
+
+def encoder_sweep(token_counts: list[int], iterations: int) -> list[dict]:
+    """Encoder-only rows: each token count and precision, the encoders timed in turns."""
+    rows = []
+    for tokens in token_counts:
+        for precision in ("fp32", "bf16"):
+            latencies = encoder_latencies(tokens, precision == "bf16", iterations)
+            for kind, latency in latencies.items():
+                rows.append(
+                    {
+                        "encoder": kind,
+                        "tokens": tokens,
+                        "precision": precision,
+                        "median_ms": 1e3 * latency.median_s,
+                    }
+                )
+            print(
+                f"encoder {tokens:>5} tokens {precision}  "
+                + "  ".join(
+                    f"{kind} {1e3 * latency.median_s:8.1f} ms" for kind, latency in latencies.items()
+                ),
+                flush=True,
+            )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--n-cameras", type=int, nargs="+", default=[1, 4])
-    parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400])
+    parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400, 4800, 9600])
     parser.add_argument("--keyframe-presets", nargs="*", default=["paper", "cpu"])
     parser.add_argument(
         "--plot-only",
@@ -132,44 +192,8 @@ def main() -> None:
         f"matmul peak (2048^3): fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
         f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s"
     )
-    policy_rows = []
-    for mixer, names in (("mamba", POLICY_NAMES), ("mamba2", ("ram", "gpa_ram"))):
-        rows = fps_rows(
-            names, cameras=args.n_cameras, ram_mixer=mixer, iterations=args.iterations, show=False
-        )
-        for row in rows:
-            if mixer != "mamba":
-                row["policy"] = f"{row['policy']}[{mixer}]"
-            achieved = row["gflop_per_chunk"] * 1e9 / (row["median_ms"] / 1e3)
-            row["achieved_gflops"] = achieved / 1e9
-            row["fraction_of_peak"] = achieved / peaks[row["precision"]]
-            print(
-                f"{row['policy']:<16} cams {row['cameras']} {row['precision']}  "
-                f"median {row['median_ms']:8.1f} ms  "
-                f"p95 {row['p95_ms']:8.1f} ms  {row['fps']:6.2f} FPS  {row['gflop_per_chunk']:6.1f} GFLOP  "
-                f"{row['achieved_gflops']:6.0f} GFLOP/s ({row['fraction_of_peak']:.0%} of peak)",
-                flush=True,
-            )
-        policy_rows += rows
-    policy_rows.sort(key=lambda r: (r["cameras"], r["precision"] != "fp32", r["policy"]))
-
-    encoder_rows = []
-    for tokens in args.tokens:
-        for kind in ("transformer", "ram_mamba", "ram_mamba2"):
-            for precision in ("fp32", "bf16"):
-                latency = encoder_latency(kind, tokens, precision == "bf16", max(3, args.iterations // 2))
-                row = {
-                    "encoder": kind,
-                    "tokens": tokens,
-                    "precision": precision,
-                    "median_ms": 1e3 * latency.median_s,
-                }
-                encoder_rows.append(row)
-                print(
-                    f"encoder {kind:<12} {tokens:>5} tokens {precision}  median {row['median_ms']:8.1f} ms",
-                    flush=True,
-                )
-
+    policy_rows = policy_latency_rows(args, peaks)
+    encoder_rows = encoder_sweep(args.tokens, max(3, args.iterations // 2))
     keyframe_rows = keyframe_fps_rows(
         ("rvt2", "c2f_ram"), presets=args.keyframe_presets, iterations=max(3, args.iterations // 2)
     )

@@ -6,7 +6,14 @@ import math
 import pytest
 import torch
 
-from aloha_gpa.models.mamba import Mamba, _cuda_selective_scan, selective_scan, selective_scan_reference
+from aloha_gpa.models.mamba import (
+    Mamba,
+    _cuda_selective_scan,
+    depthwise_conv,
+    selective_scan,
+    selective_scan_channels_last,
+    selective_scan_reference,
+)
 
 torch.set_num_threads(1)
 
@@ -51,6 +58,45 @@ def test_scan_outputs_and_gradients_match_the_float64_reference(length, optional
     got = torch.autograd.grad(fast, list(fast_inputs.values()), upstream.float())
     for name, a, b in zip(tensors, got, expected, strict=True):
         torch.testing.assert_close(a.double(), b, atol=1e-4, rtol=1e-4, msg=name)
+
+
+def channels_last(inputs, reverse):
+    """The inputs of ``selective_scan_channels_last`` and what the reference must see."""
+    sequences = ("u", "delta", "B", "C", "z")
+    fast = {k: (v.mT if k in sequences else v) for k, v in inputs.items()}
+    flipped = {k: (v.flip(-1) if k in sequences and reverse else v) for k, v in inputs.items()}
+    return fast, flipped
+
+
+@pytest.mark.parametrize("length", [1, 31, 257])
+@pytest.mark.parametrize("reverse", [False, True])
+def test_channels_last_scan_forwards_and_backwards_matches_the_reference(length, reverse):
+    """The mixer's path: (b, L, d) tensors, reverse = scanning the flipped sequence."""
+    inputs = scan_inputs(length)
+    _, reference_inputs = channels_last(inputs, reverse)
+    reference = selective_scan_reference(**reference_inputs)
+    reference = reference.flip(-1) if reverse else reference
+    float_inputs = {k: v.detach().float().requires_grad_() for k, v in inputs.items()}
+    fast = selective_scan_channels_last(**channels_last(float_inputs, reverse)[0], reverse=reverse, block=8)
+    assert fast.shape == (2, length, 5)
+    torch.testing.assert_close(fast.mT.double(), reference, atol=1e-5, rtol=1e-5)
+    upstream = torch.randn_like(reference)
+    expected = torch.autograd.grad(reference, list(inputs.values()), upstream)
+    got = torch.autograd.grad(fast.mT, list(float_inputs.values()), upstream.float())
+    for name, a, b in zip(inputs, got, expected, strict=True):
+        torch.testing.assert_close(a.double(), b, atol=1e-4, rtol=1e-4, msg=name)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_channels_last_gradcheck_in_float64(reverse):
+    inputs = scan_inputs(11, batch=2, channels=3, state=2)
+    names = list(inputs)
+
+    def function(*tensors):
+        fast, _ = channels_last(dict(zip(names, tensors, strict=True)), reverse)
+        return selective_scan_channels_last(**fast, reverse=reverse, block=4)
+
+    assert torch.autograd.gradcheck(function, tuple(inputs.values()), eps=1e-6, atol=1e-6)
 
 
 def test_gradcheck_in_float64():
@@ -132,6 +178,29 @@ def test_mamba_simple_names_and_initialisation():
     assert dt.min() >= 1e-3 * (1 - 1e-4) and dt.max() <= 0.1 * (1 + 1e-4)
     assert mixer.dt_proj.weight.abs().max() <= 3**-0.5
     assert mixer.dt_rank == math.ceil(48 / 16)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+@pytest.mark.parametrize("length", [1, 2, 9])
+def test_depthwise_conv_is_the_causal_conv1d(reverse, length):
+    """Mamba's Conv1d(groups=d, padding=w-1)[..., :L] on channels-last input; reverse = on the flip."""
+    conv = torch.nn.Conv1d(6, 6, 4, groups=6, padding=3)
+    x = torch.randn(2, length, 6)
+    flip = (lambda t: t.flip(1)) if reverse else (lambda t: t)
+    expected = flip(conv(flip(x).mT)[..., :length].mT)
+    torch.testing.assert_close(depthwise_conv(x, conv.weight, conv.bias, reverse=reverse), expected)
+
+
+def test_bidirectional_mixer_equals_scanning_the_flipped_sequence():
+    """The reverse direction (no flips) is the flipped sequence's forward direction, flipped back."""
+    torch.manual_seed(0)
+    mamba = Mamba(16, d_state=4, bidirectional=True).eval()
+    hidden = torch.randn(2, 13, 16)
+    x, z = mamba.in_proj(hidden).chunk(2, dim=-1)
+    forward = mamba._direction(x, z, "", reverse=False)
+    backward = mamba._direction(x.flip(1), z.flip(1), "_b", reverse=False).flip(1)
+    expected = mamba.out_proj((forward + backward) / 2)
+    torch.testing.assert_close(mamba(hidden), expected, atol=1e-6, rtol=1e-5)
 
 
 def test_step_equals_forward():

@@ -75,6 +75,36 @@ def test_gradcheck_in_float64():
     assert torch.autograd.gradcheck(function, tuple(inputs.values()), eps=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("length", [1, 31, 64])
+def test_the_inference_path_equals_the_reference(length):
+    """Without autograd the scan writes in place (out=); it must give the same numbers."""
+    inputs = ssd_inputs(length, seed=7)
+    D = torch.randn(4, dtype=torch.float64)
+    expected_y, expected_state = ssd_reference(**inputs, chunk=8, D=D)
+    with torch.inference_mode():
+        for skip in (D, None):
+            y, state = ssd_chunked(**inputs, chunk=8, D=skip)
+            wanted = expected_y if skip is not None else expected_y - inputs["x"] * D[:, None]
+            assert y.is_contiguous()
+            torch.testing.assert_close(y, wanted, atol=1e-10, rtol=1e-10)
+            torch.testing.assert_close(state, expected_state, atol=1e-10, rtol=1e-10)
+
+
+@pytest.mark.parametrize("length", [5, 64])
+def test_the_skip_d_is_added_as_in_the_reference(length):
+    inputs = ssd_inputs(length, seed=6)
+    D = torch.randn(4, dtype=torch.float64, requires_grad=True)
+    y, _ = ssd_chunked(**inputs, chunk=8, D=D)
+    expected, _ = ssd_reference(**inputs, chunk=8, D=D)
+    torch.testing.assert_close(y, expected, atol=1e-10, rtol=1e-10)
+    without, _ = ssd_reference(**inputs, chunk=8)
+    torch.testing.assert_close(expected - without, inputs["x"] * D[:, None])
+    got = torch.autograd.grad(y.sum(), [D, inputs["x"]])
+    wanted = torch.autograd.grad(expected.sum(), [D, inputs["x"]])
+    for a, b in zip(got, wanted, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-10)
+
+
 def test_chunk_size_does_not_change_the_result():
     inputs = ssd_inputs(100, seed=4)
     results = []

@@ -7,14 +7,13 @@ Used by ``aloha-gpa fps --policies rvt2 c2f_ram`` and ``benchmarks/policy_fps.py
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from functools import partial
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from aloha_gpa.evaluation.speed import Latency
+from aloha_gpa.evaluation.speed import interleaved_latencies
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config
 from aloha_gpa.models.discrete.policy import KeyframePolicy, is_gpa, keyframe_config
@@ -44,27 +43,6 @@ def benchmark_keyframe_policy(
     config = keyframe_config(network, **sizes)
     grasp = KeyframeGraspDetector(detector_config(config)).frozen_stage() if is_gpa(network) else None
     return KeyframePolicy(network, config, bf16=bf16, grasp=grasp).to(device).eval()
-
-
-def interleaved_latencies(
-    calls: dict[str, Callable[[], object]], iterations: int, warmup: int = 2
-) -> dict[str, Latency]:
-    """Median / p95 of each call, timed in turns (A B C A B C ...) so drift on a shared machine
-    falls on all of them alike."""
-    if iterations < 1:
-        raise ValueError(f"iterations: expected >= 1, got {iterations}")
-    for call in calls.values():
-        for _ in range(warmup):
-            call()
-    times: dict[str, list[float]] = {name: [] for name in calls}
-    for _ in range(iterations):
-        for name, call in calls.items():
-            start = time.perf_counter()
-            call()
-            if torch.cuda.is_available():
-                torch.cuda.synchronize()
-            times[name].append(time.perf_counter() - start)
-    return {name: Latency.of(values) for name, values in times.items()}
 
 
 def keyframe_fps_rows(

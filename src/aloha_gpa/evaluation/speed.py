@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -58,6 +58,27 @@ def time_calls(call, iterations: int, warmup: int = 2) -> Latency:
             torch.cuda.synchronize()
         times.append(time.perf_counter() - start)
     return Latency.of(times)
+
+
+def interleaved_latencies(
+    calls: dict[str, Callable[[], object]], iterations: int, warmup: int = 2
+) -> dict[str, Latency]:
+    """Median / p95 of each call, timed in turns (A B C A B C ...) so drift on a shared machine
+    falls on all of them alike."""
+    if iterations < 1:
+        raise ValueError(f"iterations: expected >= 1, got {iterations}")
+    for call in calls.values():
+        for _ in range(warmup):
+            call()
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(iterations):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()
+            times[name].append(time.perf_counter() - start)
+    return {name: Latency.of(values) for name, values in times.items()}
 
 
 def random_observation(

@@ -10,9 +10,13 @@ computed in float32 (float64 inputs stay float64, for gradcheck). On CPU (and on
 ``mamba_ssm``) the recurrence runs as a blocked sequential scan in a custom autograd Function:
 states are kept only at block starts, and the backward pass recomputes each block and runs the
 reverse recurrence, so memory is O(L / block) states and the backward is linear in L (autograd
-through a per-step loop is quadratic). ``selective_scan_reference`` is the plain sequential
-oracle it is tested against. With ``mamba_ssm`` installed and its CUDA kernel present, CUDA
-tensors use the fused kernel.
+through a per-step loop is quadratic). The scan works time-major with channels innermost, so the
+per-step update is one in-place ``addcmul_`` on a contiguous (batch, d_state, d_inner) slice and
+each block's decays and drives are built into one reused buffer; the mixer calls it on the
+(batch, L, channels) tensors its projections produce (``selective_scan_channels_last``), with a
+``reverse`` scan for the second direction, so no transposes or flips are copied.
+``selective_scan_reference`` is the plain sequential oracle it is tested against. With
+``mamba_ssm`` installed and its CUDA kernel present, CUDA tensors use the fused kernel.
 
 ``Mamba`` keeps ``mamba_simple``'s parameter names and initialisation, so state dicts move
 between this module and the fused implementation.
@@ -43,10 +47,11 @@ def _prepare(
     delta_bias: torch.Tensor | None,
     delta_softplus: bool,
 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """u and delta in the compute dtype, delta with its bias and softplus; channels last."""
     compute = _compute_dtype(u.dtype)
     u, delta = u.to(compute), delta.to(compute)
     if delta_bias is not None:
-        delta = delta + delta_bias.to(compute)[None, :, None]
+        delta = delta + delta_bias.to(compute)
     if delta_softplus:
         delta = F.softplus(delta)
     return u, delta
@@ -55,8 +60,9 @@ def _prepare(
 def _finish(
     y: torch.Tensor, u: torch.Tensor, D: torch.Tensor | None, z: torch.Tensor | None, dtype: torch.dtype
 ) -> torch.Tensor:
+    """y + D u, gated by silu(z), in ``dtype``; channels last."""
     if D is not None:
-        y = y + u * D.to(u.dtype)[None, :, None]
+        y = torch.addcmul(y, u, D.to(u.dtype))
     if z is not None:
         y = y * F.silu(z.to(u.dtype))
     return y.to(dtype)
@@ -77,92 +83,131 @@ def selective_scan_reference(
     (d_inner, d_state); B, C (batch, d_state, L); D, delta_bias (d_inner,). Runs in float64
     when given float64, float32 otherwise (as :func:`selective_scan`)."""
     dtype = u.dtype
-    u, delta = _prepare(u, delta, delta_bias, delta_softplus)
+    u, delta = _prepare(u.mT, delta.mT, delta_bias, delta_softplus)
     A, B, C = A.to(u.dtype), B.to(u.dtype), C.to(u.dtype)
-    state = u.new_zeros(u.shape[0], u.shape[1], A.shape[1])
+    state = u.new_zeros(u.shape[0], u.shape[2], A.shape[1])
     outputs = []
-    for t in range(u.shape[-1]):
-        decay = torch.exp(delta[:, :, t, None] * A)  # (b, d, n)
-        drive = delta[:, :, t, None] * B[:, None, :, t] * u[:, :, t, None]
+    for t in range(u.shape[1]):
+        decay = torch.exp(delta[:, t, :, None] * A)  # (b, d, n)
+        drive = delta[:, t, :, None] * B[:, None, :, t] * u[:, t, :, None]
         state = decay * state + drive
         outputs.append(torch.einsum("bdn,bn->bd", state, C[:, :, t]))
-    return _finish(torch.stack(outputs, dim=-1), u, D, z, dtype)
-
-
-def _block_states(
-    start: torch.Tensor, decay: torch.Tensor, drive: torch.Tensor, out: torch.Tensor
-) -> torch.Tensor:
-    """Run h_t = decay_t * h_{t-1} + drive_t over one block into ``out`` (b, d, k, n)."""
-    state = start
-    for t in range(decay.shape[2]):
-        state = torch.addcmul(drive[:, :, t], decay[:, :, t], state)
-        out[:, :, t] = state
-    return state
+    z = None if z is None else z.mT
+    return _finish(torch.stack(outputs, dim=1), u, D, z, dtype).mT
 
 
 def _block_terms(
-    u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: torch.Tensor, s: slice
+    u: torch.Tensor, delta: torch.Tensor, A_t: torch.Tensor, B: torch.Tensor, s: slice, buffers: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """exp(delta A) and delta B u for the steps ``s``: two (b, d, k, n) tensors."""
-    d = delta[:, :, s]
-    decay = torch.exp(d[..., None] * A[None, :, None, :])
-    drive = (d * u[:, :, s])[..., None] * rearrange(B[:, :, s], "b n k -> b 1 k n")
+    """exp(delta A) and delta B u for the steps ``s`` of time-major u, delta (L, b, d), B (L, b, n)
+    and A_t (n, d), written into ``buffers`` (2, block, b, n, d): two contiguous (k, b, n, d)
+    tensors, channels innermost so every elementwise op runs along d. Reusing one buffer for
+    every block keeps it in cache and avoids a fresh allocation's page faults per block."""
+    d = delta[s, :, None, :]
+    decay, drive = buffers[0, : d.shape[0]], buffers[1, : d.shape[0]]
+    torch.mul(d, A_t, out=decay).exp_()
+    torch.mul(d * u[s, :, None, :], B[s, :, :, None], out=drive)
     return decay, drive
 
 
+def _blocks(length: int, block: int, reverse: bool) -> list[slice]:
+    """The blocks of a scan in the order it visits them."""
+    blocks = [slice(begin, min(begin + block, length)) for begin in range(0, length, block)]
+    return blocks[::-1] if reverse else blocks
+
+
+def _run_block(start: torch.Tensor, decay: torch.Tensor, drive: torch.Tensor, reverse: bool) -> torch.Tensor:
+    """h_t = decay_t * h_prev + drive_t over one block, in place: ``drive`` becomes the states."""
+    length = decay.shape[0]
+    previous = start
+    for t in range(length - 1, -1, -1) if reverse else range(length):
+        previous = drive[t].addcmul_(decay[t], previous)
+    return drive
+
+
 class _BlockedScan(torch.autograd.Function):
-    """y_t = C_t . h_t for h_t = exp(delta_t A) h_{t-1} + delta_t B_t u_t, block by block."""
+    """y_t = C_t . h_t for h_t = exp(delta_t A) h_prev + delta_t B_t u_t, block by block, where
+    h_prev is h_{t-1}, or h_{t+1} for a ``reverse`` scan (the flipped sequence's scan, unflipped).
+
+    Works time-major (u, delta (L, b, d); B, C (L, b, n); states (b, n, d)) so that the per-step
+    update is one in-place ``addcmul_`` on a contiguous slice: no copies and no strided access
+    in the only part that cannot be vectorised over time.
+    """
 
     @staticmethod
-    def forward(ctx, u, delta, A, B, C, block: int):
-        batch, channels, length = u.shape
+    def forward(ctx, u, delta, A, B, C, block: int, reverse: bool):
+        length, batch, channels = u.shape
+        A_t = A.t().contiguous()
         starts = []
-        state = u.new_zeros(batch, channels, A.shape[1])
-        y = u.new_empty(batch, channels, length)
-        buffer = u.new_empty(batch, channels, min(block, length), A.shape[1])
-        for begin in range(0, length, block):
-            s = slice(begin, min(begin + block, length))
+        state = u.new_zeros(batch, A.shape[1], channels)
+        y = u.new_empty(length, batch, channels)
+        buffers = u.new_empty(2, min(block, length), *state.shape)
+        for s in _blocks(length, block, reverse):
             starts.append(state)
-            decay, drive = _block_terms(u, delta, A, B, s)
-            states = buffer[:, :, : s.stop - s.start]
-            state = _block_states(state, decay, drive, states)
-            y[:, :, s] = torch.einsum("bdkn,bnk->bdk", states, C[:, :, s])
-        ctx.save_for_backward(u, delta, A, B, C, torch.stack(starts))
-        ctx.block = block
+            states = _run_block(state, *_block_terms(u, delta, A_t, B, s, buffers), reverse)
+            state = states[0 if reverse else -1].clone()
+            y[s] = torch.matmul(C[s, :, None, :], states).squeeze(2)
+        ctx.save_for_backward(u, delta, A_t, B, C, torch.stack(starts))
+        ctx.block, ctx.reverse = block, reverse
         return y
 
     @staticmethod
     def backward(ctx, grad_y):
-        u, delta, A, B, C, starts = ctx.saved_tensors
-        block, length = ctx.block, u.shape[-1]
+        u, delta, A_t, B, C, starts = ctx.saved_tensors
+        reverse = ctx.reverse
         grad_y = grad_y.to(u.dtype)
-        du, ddelta = torch.zeros_like(u), torch.zeros_like(delta)
-        dA, dB, dC = torch.zeros_like(A), torch.zeros_like(B), torch.zeros_like(C)
-        carry = torch.zeros_like(starts[0])  # decay_{t+1} * dL/dh_{t+1}, flowing backwards
-        begins = list(range(0, length, block))
-        buffer = u.new_empty(u.shape[0], u.shape[1], min(block, length), A.shape[1])
-        for index in reversed(range(len(begins))):
-            s = slice(begins[index], min(begins[index] + block, length))
-            decay, drive = _block_terms(u, delta, A, B, s)
-            states = buffer[:, :, : s.stop - s.start]
-            _block_states(starts[index], decay, drive, states)
-            previous = torch.cat([starts[index][:, :, None], states[:, :, :-1]], dim=2)
-            dC[:, :, s] = torch.einsum("bdkn,bdk->bnk", states, grad_y[:, :, s])
-            direct = grad_y[:, :, s, None] * rearrange(C[:, :, s], "b n k -> b 1 k n")
-            grad_state = torch.empty_like(states)
-            for t in reversed(range(states.shape[2])):
-                total = direct[:, :, t] + carry
-                grad_state[:, :, t] = total
-                carry = decay[:, :, t] * total
+        du, ddelta = torch.empty_like(u), torch.empty_like(delta)
+        dA_t, dB, dC = torch.zeros_like(A_t), torch.empty_like(B), torch.empty_like(C)
+        carry = torch.zeros_like(starts[0])  # decay_next * dL/dh_next, flowing against the scan
+        buffers = u.new_empty(2, min(ctx.block, u.shape[0]), *carry.shape)
+        blocks = _blocks(u.shape[0], ctx.block, reverse)
+        for index in reversed(range(len(blocks))):
+            s, start = blocks[index], starts[index][None]
+            decay, drive = _block_terms(u, delta, A_t, B, s, buffers)
+            states = _run_block(starts[index], decay, drive, reverse)
+            previous = torch.cat([states[1:], start]) if reverse else torch.cat([start, states[:-1]])
+            dC[s] = torch.matmul(states, grad_y[s, :, :, None]).squeeze(-1)
+            # dL/dh_t = C_t g_t + decay_next dL/dh_next, accumulated in place against the scan.
+            grad_state = torch.mul(grad_y[s, :, None, :], C[s, :, :, None], out=torch.empty_like(states))
+            last = grad_state.shape[0] - 1
+            grad_state[0 if reverse else last] += carry
+            for t in range(1, last + 1) if reverse else range(last - 1, -1, -1):
+                following = t - 1 if reverse else t + 1
+                grad_state[t].addcmul_(decay[following], grad_state[following])
+            carry = decay[last] * grad_state[last] if reverse else decay[0] * grad_state[0]
             grad_decay = grad_state * previous * decay  # d/d(delta*A) of exp(delta*A)
-            d = delta[:, :, s]
-            ddelta[:, :, s] = torch.einsum("bdkn,dn->bdk", grad_decay, A)
-            dA += torch.einsum("bdkn,bdk->dn", grad_decay, d)
-            grad_drive_b = torch.einsum("bdkn,bnk->bdk", grad_state, B[:, :, s])  # sum over n of g * B
-            ddelta[:, :, s] += grad_drive_b * u[:, :, s]
-            du[:, :, s] = grad_drive_b * d
-            dB[:, :, s] = torch.einsum("bdkn,bdk->bnk", grad_state, d * u[:, :, s])
-        return du, ddelta, dA, dB, dC, None
+            d = delta[s]
+            ddelta[s] = torch.einsum("kbnd,nd->kbd", grad_decay, A_t)
+            dA_t += torch.einsum("kbnd,kbd->nd", grad_decay, d)
+            grad_drive_b = torch.matmul(B[s, :, None, :], grad_state).squeeze(2)  # sum over n of g * B
+            ddelta[s] += grad_drive_b * u[s]
+            du[s] = grad_drive_b * d
+            dB[s] = torch.matmul(grad_state, (d * u[s])[..., None]).squeeze(-1)
+        return du, ddelta, dA_t.t(), dB, dC, None, None
+
+
+def depthwise_conv(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, *, reverse: bool = False
+) -> torch.Tensor:
+    """``Conv1d(groups=channels, padding=width - 1)[..., :L]`` (Mamba's causal conv) on
+    channels-last x (batch, L, channels), as ``width`` shifted multiply-adds along L; ``reverse``
+    is the flipped sequence's causal conv, unflipped (an anti-causal conv). ``weight`` is the
+    Conv1d's (channels, 1, width). Returns (batch, L, channels) in float32 at least."""
+    width, length = weight.shape[-1], x.shape[1]
+    x = x.to(torch.promote_types(x.dtype, torch.float32))  # once: mixed-dtype taps convert per tap
+    taps = rearrange(weight, "c 1 w -> w c").to(x.dtype)
+    # Tap width-1 reads x_t itself; tap j reads x_{t -+ shift}, shift = width-1-j, which is zero
+    # for the first ``shift`` outputs (causal) or the last ``shift`` (reverse): no padded copy.
+    out = x * taps[width - 1]
+    for j in range(width - 1):
+        shift = width - 1 - j
+        if shift >= length:
+            continue
+        if reverse:
+            out[:, : length - shift].addcmul_(x[:, shift:], taps[j])
+        else:
+            out[:, shift:].addcmul_(x[:, : length - shift], taps[j])
+    return out if bias is None else out.add_(bias)
 
 
 @cache
@@ -175,6 +220,24 @@ def _cuda_selective_scan():
     if getattr(interface, "selective_scan_cuda", None) is None:
         return None
     return interface.selective_scan_fn
+
+
+def _check_scan_shapes(
+    u: torch.Tensor,
+    delta: torch.Tensor,
+    A: torch.Tensor,
+    B: torch.Tensor,
+    C: torch.Tensor,
+    *,
+    channels_last: bool,
+) -> None:
+    if u.dim() != 3 or delta.shape != u.shape or A.dim() != 2 or B.dim() != 3 or C.shape != B.shape:
+        inner, state = ("L, d_inner", "L, d_state") if channels_last else ("d_inner, L", "d_state, L")
+        raise ValueError(
+            f"selective_scan: expected u, delta (batch, {inner}), A (d_inner, d_state), "
+            f"B, C (batch, {state}); got u {tuple(u.shape)}, delta {tuple(delta.shape)}, "
+            f"A {tuple(A.shape)}, B {tuple(B.shape)}, C {tuple(C.shape)}"
+        )
 
 
 def selective_scan(
@@ -191,22 +254,60 @@ def selective_scan(
     block: int = DEFAULT_BLOCK,
 ) -> torch.Tensor:
     """Selective scan with ``mamba_ssm``'s shapes, returning (batch, d_inner, L) in u's dtype."""
-    if u.dim() != 3 or delta.shape != u.shape or A.dim() != 2 or B.dim() != 3 or C.shape != B.shape:
-        raise ValueError(
-            "selective_scan: expected u, delta (batch, d_inner, L), A (d_inner, d_state), "
-            f"B, C (batch, d_state, L); got u {tuple(u.shape)}, delta {tuple(delta.shape)}, "
-            f"A {tuple(A.shape)}, B {tuple(B.shape)}, C {tuple(C.shape)}"
-        )
-    if block < 1:
-        raise ValueError(f"block: expected >= 1, got {block}")
+    _check_scan_shapes(u, delta, A, B, C, channels_last=False)
     fused = _cuda_selective_scan() if u.is_cuda else None
     if fused is not None:
         return fused(u, delta.to(u.dtype), A, B, C, D, z, delta_bias, delta_softplus)
+    z = None if z is None else z.mT
+    return selective_scan_channels_last(
+        u.mT, delta.mT, A, B.mT, C.mT, D, z, delta_bias, delta_softplus, block=block
+    ).mT
+
+
+def selective_scan_channels_last(
+    u: torch.Tensor,
+    delta: torch.Tensor,
+    A: torch.Tensor,
+    B: torch.Tensor,
+    C: torch.Tensor,
+    D: torch.Tensor | None = None,
+    z: torch.Tensor | None = None,
+    delta_bias: torch.Tensor | None = None,
+    delta_softplus: bool = True,
+    *,
+    reverse: bool = False,
+    block: int = DEFAULT_BLOCK,
+) -> torch.Tensor:
+    """:func:`selective_scan` on (batch, L, channels) tensors (u, delta, z (b, L, d_inner); B, C
+    (b, L, d_state)), the layout a ``Linear`` produces, so the mixer needs no transposes;
+    ``reverse`` scans from the last step to the first (equal to flipping the inputs along L,
+    scanning, and flipping the output back, without the copies). Returns (b, L, d_inner)."""
+    _check_scan_shapes(u, delta, A, B, C, channels_last=True)
+    if block < 1:
+        raise ValueError(f"block: expected >= 1, got {block}")
+    fused = _cuda_selective_scan() if u.is_cuda else None
+    if fused is not None:  # mamba_ssm's kernel takes (b, d, L) and scans forwards only
+        flip = (lambda t: t.flip(1)) if reverse else (lambda t: t)
+        z = None if z is None else flip(z).mT
+        y = fused(
+            flip(u).mT,
+            flip(delta).mT.to(u.dtype),
+            A,
+            flip(B).mT,
+            flip(C).mT,
+            D,
+            z,
+            delta_bias,
+            delta_softplus,
+        )
+        return flip(y.mT)
     dtype = u.dtype
     with torch.autocast(device_type=u.device.type, enabled=False):
         u, delta = _prepare(u, delta, delta_bias, delta_softplus)
-        y = _BlockedScan.apply(u, delta, A.to(u.dtype), B.to(u.dtype), C.to(u.dtype), block)
-        return _finish(y, u, D, z, dtype)
+        B, C = B.to(u.dtype), C.to(u.dtype)
+        u_t, delta_t, B_t, C_t = (t.transpose(0, 1) for t in (u, delta, B, C))  # time-major views
+        y = _BlockedScan.apply(u_t, delta_t, A.to(u.dtype), B_t, C_t, block, reverse)
+        return _finish(y.transpose(0, 1), u, D, z, dtype)
 
 
 class Mamba(nn.Module):
@@ -270,31 +371,30 @@ class Mamba(nn.Module):
             dt_proj.bias.copy_(dt + torch.log(-torch.expm1(-dt)))
         dt_proj.bias._no_reinit = True
 
-    def _direction(self, x: torch.Tensor, z: torch.Tensor, suffix: str) -> torch.Tensor:
-        """One scan direction: x, z (batch, d_inner, L) -> (batch, d_inner, L)."""
-        length = x.shape[-1]
+    def _direction(self, x: torch.Tensor, z: torch.Tensor, suffix: str, reverse: bool) -> torch.Tensor:
+        """One scan direction over channels-last x, z (batch, L, d_inner) -> (batch, L, d_inner);
+        ``reverse`` is the flipped sequence's direction, computed without flipping."""
         conv = getattr(self, f"conv1d{suffix}")
-        x = self.act(conv(x)[..., :length])
-        x_dbl = getattr(self, f"x_proj{suffix}")(rearrange(x, "b d l -> (b l) d").contiguous())
-        dt, B, C = torch.split(x_dbl, [self.dt_rank, self.d_state, self.d_state], dim=-1)
+        x = self.act(depthwise_conv(x, conv.weight, conv.bias, reverse=reverse))
+        dt, B, C = torch.split(
+            getattr(self, f"x_proj{suffix}")(x), [self.dt_rank, self.d_state, self.d_state], -1
+        )
         dt_proj = getattr(self, f"dt_proj{suffix}")
-        dt = rearrange(dt_proj.weight @ dt.t(), "d (b l) -> b d l", l=length)
-        B = rearrange(B, "(b l) n -> b n l", l=length)
-        C = rearrange(C, "(b l) n -> b n l", l=length)
+        dt = F.linear(dt, dt_proj.weight)
         A = -torch.exp(getattr(self, "A_log" if not suffix else "A_b_log").float())
-        D = getattr(self, f"D{suffix}")
-        return selective_scan(x, dt, A, B, C, D.float(), z, dt_proj.bias.float(), True, block=self.block)
+        D = getattr(self, f"D{suffix}").float()
+        bias = dt_proj.bias.float()
+        return selective_scan_channels_last(
+            x, dt, A, B, C, D, z, bias, True, reverse=reverse, block=self.block
+        )
 
     def forward(self, hidden_states: torch.Tensor) -> torch.Tensor:
         """(batch, L, d_model) -> (batch, L, d_model)."""
-        xz = rearrange(self.in_proj(hidden_states), "b l d -> b d l")
-        x, z = xz.chunk(2, dim=1)
-        y = self._direction(x, z, "")
+        x, z = self.in_proj(hidden_states).chunk(2, dim=-1)
+        y = self._direction(x, z, "", reverse=False)
         if self.bidirectional:
-            y_b = self._direction(x.flip(-1), z.flip(-1), "_b").flip(-1)
-            y = (y + y_b.to(y.dtype)) / 2
-        y = rearrange(y, "b d l -> b l d").to(hidden_states.dtype).contiguous()  # see act.attend
-        return self.out_proj(y)
+            y = (y + self._direction(x, z, "_b", reverse=True).to(y.dtype)) / 2
+        return self.out_proj(y.to(hidden_states.dtype))
 
     def allocate_inference_cache(
         self, batch: int, device: torch.device | None = None, dtype: torch.dtype | None = None

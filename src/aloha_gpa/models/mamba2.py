@@ -7,10 +7,14 @@ The SSD recurrence, per head (scalar decay ``A`` per head, state (headdim, d_sta
 ``ssd_chunked`` evaluates it without a per-token loop: the sequence is cut into chunks; within a
 chunk the outputs are a masked, decay-weighted attention-like product (matmuls); each chunk's
 contribution to its end state is another matmul; only the chunk states are passed sequentially
-(L / chunk steps). Decays between steps come from a segment sum of the per-step log decays
-(``_segsum``) rather than differences of one long cumulative sum, which would cancel badly.
-Plain autograd runs through it; time and memory are linear in L for a fixed chunk. Computed in
-float32 (float64 stays float64) with autocast off. ``ssd_reference`` is the sequential oracle.
+(L / chunk steps). Decays between steps are differences of within-chunk cumulative log decays
+taken in float64 (``_segsum``), so they keep float32's precision even where a chunk's total decay
+is large. Everything is laid out heads-major so each product is one batched matmul without
+layout copies. Plain autograd runs through it; time and memory are linear in L for a fixed chunk.
+Computed in float32 (float64 stays float64) with autocast off. ``ssd_reference`` is the
+sequential oracle. The mixer's default chunk is 32: with d_state 16 on a CPU the within-chunk
+part (L x chunk per head) dominates, and 32 measured fastest (13 ms per direction at 2402 tokens
+vs 18 at 64 and 15 at 16, 2 threads).
 
 Shapes follow ``mamba_ssm.ops.triton.ssd_combined.mamba_chunk_scan_combined``: x (b, L, h, p),
 dt (b, L, h), A (h,), B and C (b, L, g, n) with g groups (heads ``i * h/g ... (i+1) * h/g - 1``
@@ -30,7 +34,7 @@ import torch.nn.functional as F
 from einops import rearrange, repeat
 from torch import nn
 
-from aloha_gpa.models.mamba import _compute_dtype
+from aloha_gpa.models.mamba import _compute_dtype, depthwise_conv
 
 
 def _check_ssd_shapes(
@@ -72,6 +76,7 @@ def ssd_reference(
     C: torch.Tensor,
     chunk: int,
     initial_state: torch.Tensor | None = None,
+    D: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Token-by-token float64 oracle for :func:`ssd_chunked` (takes its arguments; ``chunk`` is
     only validated).
@@ -92,20 +97,35 @@ def ssd_reference(
         drive = torch.einsum("bh,bhp,bhn->bhpn", dt[:, t], x[:, t], B[:, t])
         state = decay * state + drive
         outputs.append(torch.einsum("bhpn,bhn->bhp", state, C[:, t]))
-    return torch.stack(outputs, dim=1), state
+    y = torch.stack(outputs, dim=1)
+    return (y if D is None else y + x * D.double()[:, None]), state
 
 
-def _segsum(log_decay: torch.Tensor) -> torch.Tensor:
-    """(..., T) log decays a -> (..., T, T) with [i, j] = a_{j+1} + ... + a_i for j <= i, -inf above.
+def _segsum(cumulative: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """(..., T) within-chunk cumulative log decays (float64) -> (..., T, T) decays
+    exp(a_{j+1} + ... + a_i) in ``dtype`` for j <= i, 0 above the diagonal.
 
-    Each entry is a direct masked sum, so exp() of it is exact even when the total decay over the
-    sequence underflows (a cumsum difference would lose the small segments).
+    A difference of cumulative sums in log space, never a ratio of exp()s, so a decay that
+    underflows over the chunk still gives exact short segments; the sums are float64 so the
+    difference keeps float32's precision even when the chunk's total log decay is large.
     """
-    size = log_decay.shape[-1]
-    ones = torch.ones(size, size, dtype=torch.bool, device=log_decay.device)
-    tiled = log_decay[..., :, None].expand(*log_decay.shape, size)  # [k, j] = a_k
-    sums = tiled.masked_fill(~torch.tril(ones, diagonal=-1), 0).cumsum(dim=-2)
-    return sums.masked_fill(~torch.tril(ones), -math.inf)
+    size = cumulative.shape[-1]
+    causal = torch.ones(size, size, dtype=torch.bool, device=cumulative.device).tril()
+    difference = (cumulative[..., :, None] - cumulative[..., None, :]).to(dtype)
+    return torch.where(causal, difference, -math.inf).exp_()
+
+
+def _scaled_heads_major(x: torch.Tensor, dt: torch.Tensor, padded: int, differentiable: bool) -> torch.Tensor:
+    """dt x as a contiguous (b, h, padded, p) tensor, zero past x's length (padded steps have
+    dt = 0: no decay and no input, so the final state is unchanged). Without autograd it is one
+    pass, written in place; ``out=`` has no gradient, so with autograd it pads and copies."""
+    batch, length, heads, headdim = x.shape
+    if differentiable:
+        scaled = F.pad(x * dt[..., None], (0, 0, 0, 0, 0, padded - length))
+        return rearrange(scaled, "b l h p -> b h l p").contiguous()
+    inputs = x.new_zeros(batch, heads, padded, headdim)
+    torch.mul(x, dt[..., None], out=inputs.transpose(1, 2)[:, :length])
+    return inputs
 
 
 def _ssd(
@@ -116,46 +136,66 @@ def _ssd(
     C: torch.Tensor,
     chunk: int,
     initial_state: torch.Tensor | None,
+    D: torch.Tensor | None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The chunked SSD on already-cast tensors (see the module docstring)."""
+    """The chunked SSD on already-cast tensors (see the module docstring).
+
+    Works heads-major, (b, g, r, c, t, p) for the inputs and outputs (g groups of r heads, c
+    chunks of t steps), so every product below is a plain batched matmul with no layout copies;
+    the per-step factors (decays, dt) are folded into the small B and C (n wide) rather than
+    into the p-wide inputs and outputs, and the only full passes over x are the dt-scaled copy
+    into the padded heads-major buffer and the final write with the D skip.
+    """
     batch, length, heads, headdim = x.shape
     groups, d_state = B.shape[2:]
-    pad = -length % chunk
-    if pad:  # padded steps have dt = 0: no decay and no input, so the final state is unchanged
-        x, B, C = (F.pad(t, (0, 0, 0, 0, 0, pad)) for t in (x, B, C))
-        dt = F.pad(dt, (0, 0, 0, pad))
+    padded = length + (-length % chunk)
     split = {"t": chunk, "g": groups}
-    log_decay = rearrange(dt * A, "b (c t) (g r) -> b g r c t", **split)
-    inputs = rearrange(x * dt[..., None], "b (c t) (g r) p -> b c t g r p", **split)
-    B = rearrange(B, "b (c t) g n -> b c t g n", t=chunk)
-    C = rearrange(C, "b (c t) g n -> b c t g n", t=chunk)
+    differentiable = torch.is_grad_enabled() and any(
+        t.requires_grad for t in (x, dt, A, B, C, D) if t is not None
+    )
+    inputs = rearrange(
+        _scaled_heads_major(x, dt, padded, differentiable), "b (g r) (c t) p -> b g r c t p", **split
+    )
+    dt, B, C = (F.pad(t, (0, 0) * (t.dim() - 2) + (0, padded - length)) for t in (dt, B, C))
+    cumulative = rearrange(dt * A, "b (c t) (g r) -> b g r c t", **split).cumsum(dim=-1, dtype=torch.float64)
+    B = rearrange(B, "b (c t) g n -> b g 1 c t n", t=chunk)
+    C = rearrange(C, "b (c t) g n -> b g 1 c t n", t=chunk)
 
     # 1. Within each chunk: y_i = sum_{j <= i} (C_i . B_j) exp(a_{j+1} + ... + a_i) dt_j x_j.
-    segments = _segsum(log_decay)  # (b, g, r, c, t, t)
-    scores = torch.einsum("bcign,bcjgn->bgcij", C, B)
-    y = torch.einsum("bgrcij,bcjgrp->bcigrp", scores[:, :, None] * segments.exp(), inputs)
+    scores = C @ B.mT  # (b, g, 1, c, t, t), shared by the group's heads
+    y = (_segsum(cumulative, x.dtype) * scores) @ inputs
 
-    # 2. Each chunk's own inputs carried to its end state.
-    to_end = rearrange(segments[..., -1, :].exp(), "b g r c t -> b c t g r 1")
-    chunk_states = torch.einsum("bcjgn,bcjgrp->bcgrpn", B, inputs * to_end)
+    # 2. Each chunk's own inputs carried to its end state: sum_j exp(a_{j+1} + ... + a_T) x_j B_j.
+    to_end = (cumulative[..., -1:] - cumulative).to(x.dtype).exp()  # (b, g, r, c, t)
+    chunk_states = inputs.mT @ (B * to_end[..., None])  # (b, g, r, c, p, n)
 
     # 3. The short recurrence over chunk states: the state entering each chunk.
-    from_start = log_decay.cumsum(dim=-1).exp()  # decay from the chunk's start to step i
-    chunk_decay = from_start[..., -1]  # (b, g, r, c)
+    chunk_decay = cumulative[..., -1].to(x.dtype).exp()  # (b, g, r, c)
     if initial_state is None:
         state = x.new_zeros(batch, groups, heads // groups, headdim, d_state)
     else:
         state = rearrange(initial_state, "b (g r) p n -> b g r p n", g=groups)
     entering = []
-    for index in range(chunk_states.shape[1]):
+    for index in range(chunk_states.shape[3]):
         entering.append(state)
-        state = chunk_decay[..., index, None, None] * state + chunk_states[:, index]
+        state = torch.addcmul(chunk_states[:, :, :, index], chunk_decay[..., index, None, None], state)
     entering = torch.stack(entering, dim=3)  # (b, g, r, c, p, n)
 
-    # 4. The entering states' contribution to each output.
-    carried = torch.einsum("bcign,bgrcpn->bcigrp", C, entering)
-    y = y + carried * rearrange(from_start, "b g r c t -> b c t g r 1")
-    y = rearrange(y, "b c t g r p -> b (c t) (g r) p")[:, :length]
+    # 4. The entering states' contribution to each output, decayed from the chunk's start.
+    from_start = cumulative.to(x.dtype).exp()[..., None]  # (b, g, r, c, t, 1)
+    carried = C * from_start  # (b, g, r, c, t, n)
+    y = torch.baddbmm(  # y + carried @ entering^T in one kernel, over (b g r c) as one batch
+        y.flatten(0, 3), carried.flatten(0, 3), entering.flatten(0, 3).mT
+    ).view(y.shape)
+    y = rearrange(y, "b g r c t p -> b (c t) (g r) p")[:, :length]
+    if differentiable:
+        y = y.contiguous() if D is None else y + x * D[:, None]
+    else:  # one pass into a contiguous result
+        y = (
+            x.new_empty(x.shape).copy_(y)
+            if D is None
+            else torch.addcmul(y, x, D[:, None], out=x.new_empty(x.shape))
+        )
     return y, rearrange(state, "b g r p n -> b (g r) p n")
 
 
@@ -177,17 +217,20 @@ def ssd_chunked(
     C: torch.Tensor,
     chunk: int,
     initial_state: torch.Tensor | None = None,
+    D: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Chunked SSD scan: y (b, L, h, p) in x's dtype and the final state (b, h, p, n) in float32
-    (float64 for float64 x). ``dt`` must already be positive (softplus applied); any L works."""
+    """Chunked SSD scan: y (b, L, h, p) in x's dtype (plus the skip ``D`` (h,) times x, when
+    given) and the final state (b, h, p, n) in float32 (float64 for float64 x). ``dt`` must
+    already be positive (softplus applied); any L works."""
     _check_ssd_shapes(x, dt, A, B, C, chunk, initial_state)
     fused = _cuda_chunk_scan() if x.is_cuda else None
     if fused is not None:
-        return fused(x, dt, A, B, C, chunk, initial_states=initial_state, return_final_states=True)
+        return fused(x, dt, A, B, C, chunk, D=D, initial_states=initial_state, return_final_states=True)
     compute = _compute_dtype(x.dtype)
     with torch.autocast(device_type=x.device.type, enabled=False):
         state = None if initial_state is None else initial_state.to(compute)
-        y, final = _ssd(*(t.to(compute) for t in (x, dt, A, B, C)), chunk, state)
+        skip = None if D is None else D.to(compute)
+        y, final = _ssd(*(t.to(compute) for t in (x, dt, A, B, C)), chunk, state, skip)
     return y.to(x.dtype), final
 
 
@@ -220,7 +263,7 @@ class Mamba2(nn.Module):
         expand: d_inner = expand * d_model, which must divide by ``headdim``.
         headdim: channels per head P; nheads = d_inner / headdim.
         ngroups: groups of heads sharing B and C; must divide nheads.
-        chunk_size: tokens per chunk of the SSD scan.
+        chunk_size: tokens per chunk of the SSD scan (32: fastest on CPU, see the module docstring).
         bidirectional: also scan the reversed sequence with its own conv1d_b / dt_bias_b /
             A_b_log / D_b (``in_proj`` and ``norm`` are shared) and average the two scans before
             the gated norm; for tokens without a causal order.
@@ -235,7 +278,7 @@ class Mamba2(nn.Module):
         expand: int = 2,
         headdim: int = 64,
         ngroups: int = 1,
-        chunk_size: int = 64,
+        chunk_size: int = 32,
         *,
         bidirectional: bool = False,
         A_init_range: tuple[float, float] = (1.0, 16.0),
@@ -285,14 +328,11 @@ class Mamba2(nn.Module):
 
     def _direction(self, xbc: torch.Tensor, dt: torch.Tensor, suffix: str) -> torch.Tensor:
         """One scan direction: xbc (b, L, conv_dim), raw dt (b, L, h) -> y + D x (b, L, d_inner)."""
-        length = xbc.shape[1]
         conv = getattr(self, f"conv1d{suffix}")
-        xbc = self.act(conv(rearrange(xbc, "b l d -> b d l"))[..., :length])
-        x, B, C = self._split_xbc(rearrange(xbc, "b d l -> b l d"))
+        x, B, C = self._split_xbc(self.act(depthwise_conv(xbc, conv.weight, conv.bias)))
         dt = F.softplus(dt.float() + getattr(self, f"dt_bias{suffix}").float())
         A = -torch.exp(getattr(self, "A_log" if not suffix else "A_b_log").float())
-        y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size)
-        y = y + x * getattr(self, f"D{suffix}").to(x.dtype)[:, None]
+        y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size, D=getattr(self, f"D{suffix}"))
         return rearrange(y, "b l h p -> b l (h p)")
 
     def forward(self, hidden_states: torch.Tensor) -> torch.Tensor:
