@@ -11,12 +11,15 @@ observations and returns raw actions:
 
 ``obs`` / ``batch`` hold ``images`` (B, n_cameras, 3, H, W) uint8 and ``qpos`` (B, state_size); a
 batch also ``action`` (B, k, action_size) and ``is_pad`` (B, k) (keys: ``aloha_gpa.batch``). With
-``bf16=True`` the network runs under bf16 autocast (the Mamba scan and the loss stay in fp32).
+``bf16=True`` the network runs under bf16 autocast (the Mamba scan and the loss stay in fp32);
+inference then uses cached bf16 copies of the matmul weights (``Bf16Weights``: the same numbers
+autocast would cast to, without casting them again for every chunk).
 """
 
 from __future__ import annotations
 
 from collections import deque
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
 import torch
@@ -24,6 +27,7 @@ from torch import nn
 
 from aloha_gpa import batch as keys
 from aloha_gpa.models.act import ACT, act_loss
+from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.ensembling import TemporalEnsembler
 from aloha_gpa.models.normalizer import Normalizer
 
@@ -65,10 +69,12 @@ class Policy(nn.Module):
         )
         self._queue: deque[torch.Tensor] = deque()
         self.last_chunk: torch.Tensor | None = None  # the latest predicted raw chunk, for logging
+        self._bf16_weights = Bf16Weights(network)
 
-    def _precision(self) -> torch.autocast:
+    def _precision(self) -> AbstractContextManager:
+        """bf16 autocast when configured (with the cached bf16 weights at inference)."""
         device = next(self.parameters()).device.type
-        return torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.inference.bf16)
+        return self._bf16_weights.autocast(device, self.inference.bf16)
 
     def reset(self) -> None:
         """Clear the action queue and the ensembler."""

@@ -147,3 +147,24 @@ def test_config_errors():
         KeyframePolicy("rvt2", KeyframeConfig(network="c2f_ram", **TINY))
     assert KeyframeConfig(network="rvt2", resolution=64, patch_size=8).splat_radius_px == 1  # cpu preset
     assert KeyframeConfig(network="rvt2").splat_radius_px == 2  # RVT-2's 224 px
+
+
+@pytest.mark.parametrize("network", ["rvt2", "c2f_ram"])
+def test_bf16_prediction_with_cached_weights_is_bit_identical(dataset, network, monkeypatch):
+    """The cached bf16 weights (``Bf16Weights``) give what autocast's per-call casts give."""
+    import contextlib
+
+    from aloha_gpa.models.bf16_weights import Bf16Weights
+
+    batch = batch_of(dataset, [0, 1])
+    torch.manual_seed(0)
+    policy = KeyframePolicy(network, KeyframeConfig(network=network, **TINY), bf16=True).eval()
+    swaps = []
+    original = Bf16Weights.swapped_in
+    monkeypatch.setattr(Bf16Weights, "swapped_in", lambda self: swaps.append(1) or original(self))
+    cached = policy.predict(batch)
+    assert swaps  # the stages ran with the cached weights
+    monkeypatch.setattr(Bf16Weights, "swapped_in", lambda self: contextlib.nullcontext())
+    cast_per_call = policy.predict(batch)
+    assert torch.equal(cached.fine_heatmaps, cast_per_call.fine_heatmaps)
+    assert torch.equal(cached.position, cast_per_call.position)

@@ -29,6 +29,7 @@ collision cross entropies, all weight 1. In training the batch is SE(3)-augmente
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import Tensor, nn
 
+from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.discrete.augmentation import se3_augment
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.heads import ActionHeads, noisy_bins, sample_features
@@ -186,9 +188,11 @@ class CoarseToFine(nn.Module):
     bf16: bool
     network: nn.Module
 
-    def _precision(self) -> torch.autocast:
-        device = next(self.parameters()).device.type
-        return torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.bf16)
+    def _precision(self) -> AbstractContextManager:
+        """bf16 autocast when configured (with cached bf16 weights at inference: ``Bf16Weights``)."""
+        if getattr(self, "_bf16_weights", None) is None:
+            self._bf16_weights = Bf16Weights(self)
+        return self._bf16_weights.autocast(next(self.parameters()).device.type, self.bf16)
 
     def scene(self, points: Tensor, colors: Tensor, mask: Tensor) -> Scene:
         cube, inside, centre, scale = place_in_cube(points.float(), self.config.bounds)

@@ -1,0 +1,76 @@
+"""bf16 copies of a network's matmul weights, swapped in for inference under bf16 autocast.
+
+Under autocast every ``Linear``, ``Conv2d`` and attention projection casts its fp32 weight to
+bf16 on every call: for paper-size ACT that is ~40 M floats read and written per chunk, a quarter
+of its bf16 latency on a 2-core CPU. The cast is round-to-nearest, the same as ``.to(bfloat16)``,
+so keeping the cast weights and swapping them in gives bit-identical outputs without the per-call
+work. Only weights are cached (biases are small, and some are read outside their module, such
+as Mamba's ``dt_proj.bias``); convolutions used elementwise (Mamba's depthwise ``Conv1d``) are
+left alone. The cache notices any change of the fp32 weights (an optimizer step, a loaded state
+dict, a move to another device) through their version counters and storage, and is rebuilt then.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import torch
+from torch import nn
+
+CACHED = {nn.Linear: ("weight",), nn.Conv2d: ("weight",), nn.MultiheadAttention: ("in_proj_weight",)}
+"""The module types whose named parameters autocast casts to bf16 in their forward."""
+
+
+def _cached_parameters(network: nn.Module) -> list[tuple[nn.Module, str]]:
+    found = []
+    for module in network.modules():
+        for kind, names in CACHED.items():
+            if isinstance(module, kind):
+                found += [(module, name) for name in names if getattr(module, name, None) is not None]
+    return found
+
+
+class Bf16Weights:
+    """The bf16 weight cache of one network (see the module docstring)."""
+
+    def __init__(self, network: nn.Module) -> None:
+        self.network = network
+        self._copies: list[nn.Parameter] = []
+        self._stamp: list[tuple[int, int, torch.device]] = []
+
+    def _current_stamp(self, slots: list[tuple[nn.Module, str]]) -> list[tuple[int, int, torch.device]]:
+        params = [module._parameters[name] for module, name in slots]
+        return [(p.data_ptr(), p._version, p.device) for p in params]
+
+    @contextmanager
+    def autocast(self, device_type: str, enabled: bool) -> Iterator[None]:
+        """bf16 autocast on ``device_type`` when ``enabled``; with autograd off (inference) the
+        cached weights are swapped in for the block. Outside autocast regions the modules keep
+        their fp32 weights, and training (autograd on) never sees the copies."""
+        with torch.autocast(device_type=device_type, dtype=torch.bfloat16, enabled=enabled):
+            if enabled and not torch.is_grad_enabled():
+                with self.swapped_in():
+                    yield
+            else:
+                yield
+
+    @contextmanager
+    def swapped_in(self) -> Iterator[None]:
+        """Within the block, the cached modules hold bf16 weights (no gradients flow to them)."""
+        slots = _cached_parameters(self.network)
+        stamp = self._current_stamp(slots)
+        if stamp != self._stamp or len(self._copies) != len(slots):
+            self._copies = [
+                nn.Parameter(module._parameters[name].detach().to(torch.bfloat16), requires_grad=False)
+                for module, name in slots
+            ]
+            self._stamp = stamp
+        originals = [module._parameters[name] for module, name in slots]
+        try:
+            for (module, name), copy in zip(slots, self._copies, strict=True):
+                module._parameters[name] = copy
+            yield
+        finally:
+            for (module, name), original in zip(slots, originals, strict=True):
+                module._parameters[name] = original
