@@ -155,7 +155,7 @@ class _BlockedScan(torch.autograd.Function):
     def backward(ctx, grad_y):
         u, delta, A_t, B, C, starts = ctx.saved_tensors
         reverse = ctx.reverse
-        grad_y = grad_y.to(u.dtype)
+        grad_y = grad_y.to(u.dtype).contiguous()
         du, ddelta = torch.empty_like(u), torch.empty_like(delta)
         dA_t, dB, dC = torch.zeros_like(A_t), torch.empty_like(B), torch.empty_like(C)
         carry = torch.zeros_like(starts[0])  # decay_next * dL/dh_next, flowing against the scan
@@ -177,8 +177,10 @@ class _BlockedScan(torch.autograd.Function):
             carry = decay[last] * grad_state[last] if reverse else decay[0] * grad_state[0]
             grad_decay = grad_state * previous * decay  # d/d(delta*A) of exp(delta*A)
             d = delta[s]
-            ddelta[s] = torch.einsum("kbnd,nd->kbd", grad_decay, A_t)
-            dA_t += torch.einsum("kbnd,kbd->nd", grad_decay, d)
+            # Elementwise products and reductions: einsum would batch these over d and copy
+            # every (k b, n) slice separately.
+            ddelta[s] = (grad_decay * A_t).sum(2)
+            dA_t += (grad_decay * d[:, :, None, :]).sum((0, 1))
             grad_drive_b = torch.matmul(B[s, :, None, :], grad_state).squeeze(2)  # sum over n of g * B
             ddelta[s] += grad_drive_b * u[s]
             du[s] = grad_drive_b * d
@@ -305,7 +307,9 @@ def selective_scan_channels_last(
     with torch.autocast(device_type=u.device.type, enabled=False):
         u, delta = _prepare(u, delta, delta_bias, delta_softplus)
         B, C = B.to(u.dtype), C.to(u.dtype)
-        u_t, delta_t, B_t, C_t = (t.transpose(0, 1) for t in (u, delta, B, C))  # time-major views
+        # Time-major and contiguous (free for batch 1): batched matmuls over (k, b) on strided
+        # operands copy every matrix separately.
+        u_t, delta_t, B_t, C_t = (t.transpose(0, 1).contiguous() for t in (u, delta, B, C))
         y = _BlockedScan.apply(u_t, delta_t, A.to(u.dtype), B_t, C_t, block, reverse)
         return _finish(y.transpose(0, 1), u, D, z, dtype)
 
