@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -214,6 +214,44 @@ def run_episode(
     )
 
 
+def _task_records(
+    policy: KeyframePolicy,
+    task: str,
+    recorded: Any,
+    *,
+    episodes: int,
+    seed: int,
+    logger: KeyframeStepLogger | None,
+    journal: EpisodeJournal | None,
+) -> Iterator[KeyframeEpisodeRecord]:
+    """Each episode of ``task`` in order: from the journal when it holds it, else run (and
+    journaled); the environment is only built when an episode has to run."""
+    from aloha_gpa import envs
+    from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
+
+    env = None
+    count = envs.suite_of(task).variation_count(task)
+    try:
+        for index in range(episodes):
+            record = journal.done.get((task, index)) if journal is not None else None
+            if record is None:
+                if env is None:
+                    cameras = policy.config.cameras
+                    env = KeyframeEnv(
+                        task, cameras=cameras, image_size=recorded.image_size, render=recorded.render
+                    )
+                variation = index % count
+                record = run_episode(
+                    policy, env, task=task, index=index, seed=seed + index, variation=variation, logger=logger
+                )
+                if journal is not None:
+                    journal.append(record)
+            yield record
+    finally:
+        if env is not None:
+            env.close()
+
+
 def evaluate_keyframes(
     policy: KeyframePolicy,
     info: dict[str, Any],
@@ -230,50 +268,22 @@ def evaluate_keyframes(
     With ``journal`` (a path), finished episodes found there are taken as they are and every new
     one is appended, so an interrupted evaluation continues where it stopped.
     """
-    from aloha_gpa import envs
-    from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
-
     if episodes < 1:
         raise ValueError(f"episodes: expected >= 1, got {episodes}")
     unknown = [task for task in tasks if task not in info["tasks"]]
     if unknown:
         raise ValueError(f"tasks: {unknown} not trained on; the checkpoint knows {list(info['tasks'])}")
-    recorded = info["env"]
     result = KeyframeEvalResult(info["policy"], info["checkpoint"], seed)
     checkpoint = str(Path(info["checkpoint"]).resolve())
     header = {"policy": info["policy"], "checkpoint": checkpoint, "step": info["step"], "first_seed": seed}
     done = EpisodeJournal(journal, header) if journal is not None else None
     progress = tqdm(total=len(tasks) * episodes, desc="eval", unit="episode", disable=not show_progress)
     for task in tasks:
-        env = None
-        count = envs.suite_of(task).variation_count(task)
-        for index in range(episodes):
-            record = done.done.get((task, index)) if done is not None else None
-            if record is None:
-                if env is None:
-                    env = KeyframeEnv(
-                        task,
-                        cameras=policy.config.cameras,
-                        image_size=recorded.image_size,
-                        render=recorded.render,
-                    )
-                record = run_episode(
-                    policy,
-                    env,
-                    task=task,
-                    index=index,
-                    seed=seed + index,
-                    variation=index % count,
-                    logger=logger,
-                )
-                if done is not None:
-                    done.append(record)
+        settings = {"episodes": episodes, "seed": seed, "logger": logger, "journal": done}
+        for record in _task_records(policy, task, info["env"], **settings):
             result.records.append(record)
             progress.update(1)
-            progress.set_postfix(
-                task=task, success=f"{sum(r.success for r in result.records)}/{len(result.records)}"
-            )
-        if env is not None:
-            env.close()
+            successes = sum(r.success for r in result.records)
+            progress.set_postfix(task=task, success=f"{successes}/{len(result.records)}")
     progress.close()
     return result

@@ -128,6 +128,30 @@ def _scaled_heads_major(x: torch.Tensor, dt: torch.Tensor, padded: int, differen
     return inputs
 
 
+def _entering_states(
+    chunk_states: torch.Tensor, chunk_decay: torch.Tensor, initial_state: torch.Tensor | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The state entering each chunk (b, g, r, c, p, n) and the final state (b, g, r, p, n), from
+    each chunk's own end state (b, g, r, c, p, n) and total decay (b, g, r, c): L / chunk steps."""
+    state = torch.zeros_like(chunk_states[:, :, :, 0]) if initial_state is None else initial_state
+    entering = []
+    for index in range(chunk_states.shape[3]):
+        entering.append(state)
+        state = torch.addcmul(chunk_states[:, :, :, index], chunk_decay[..., index, None, None], state)
+    return torch.stack(entering, dim=3), state
+
+
+def _with_skip(
+    y: torch.Tensor, x: torch.Tensor, D: torch.Tensor | None, differentiable: bool
+) -> torch.Tensor:
+    """y + D x as a contiguous (b, L, h, p) tensor: one pass (``out=``) without autograd."""
+    if differentiable:
+        return y.contiguous() if D is None else y + x * D[:, None]
+    if D is None:
+        return x.new_empty(x.shape).copy_(y)
+    return torch.addcmul(y, x, D[:, None], out=x.new_empty(x.shape))
+
+
 def _ssd(
     x: torch.Tensor,
     dt: torch.Tensor,
@@ -146,8 +170,7 @@ def _ssd(
     into the p-wide inputs and outputs, and the only full passes over x are the dt-scaled copy
     into the padded heads-major buffer and the final write with the D skip.
     """
-    batch, length, heads, headdim = x.shape
-    groups, d_state = B.shape[2:]
+    length, groups = x.shape[1], B.shape[2]
     padded = length + (-length % chunk)
     split = {"t": chunk, "g": groups}
     differentiable = torch.is_grad_enabled() and any(
@@ -171,15 +194,9 @@ def _ssd(
 
     # 3. The short recurrence over chunk states: the state entering each chunk.
     chunk_decay = cumulative[..., -1].to(x.dtype).exp()  # (b, g, r, c)
-    if initial_state is None:
-        state = x.new_zeros(batch, groups, heads // groups, headdim, d_state)
-    else:
-        state = rearrange(initial_state, "b (g r) p n -> b g r p n", g=groups)
-    entering = []
-    for index in range(chunk_states.shape[3]):
-        entering.append(state)
-        state = torch.addcmul(chunk_states[:, :, :, index], chunk_decay[..., index, None, None], state)
-    entering = torch.stack(entering, dim=3)  # (b, g, r, c, p, n)
+    if initial_state is not None:
+        initial_state = rearrange(initial_state, "b (g r) p n -> b g r p n", g=groups)
+    entering, state = _entering_states(chunk_states, chunk_decay, initial_state)
 
     # 4. The entering states' contribution to each output, decayed from the chunk's start.
     from_start = cumulative.to(x.dtype).exp()[..., None]  # (b, g, r, c, t, 1)
@@ -188,15 +205,7 @@ def _ssd(
         y.flatten(0, 3), carried.flatten(0, 3), entering.flatten(0, 3).mT
     ).view(y.shape)
     y = rearrange(y, "b g r c t p -> b (c t) (g r) p")[:, :length]
-    if differentiable:
-        y = y.contiguous() if D is None else y + x * D[:, None]
-    else:  # one pass into a contiguous result
-        y = (
-            x.new_empty(x.shape).copy_(y)
-            if D is None
-            else torch.addcmul(y, x, D[:, None], out=x.new_empty(x.shape))
-        )
-    return y, rearrange(state, "b g r p n -> b (g r) p n")
+    return _with_skip(y, x, D, differentiable), rearrange(state, "b g r p n -> b (g r) p n")
 
 
 @cache
