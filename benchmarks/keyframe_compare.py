@@ -100,8 +100,15 @@ def read_curve(run: Path) -> dict[str, list]:
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line]
     train = [(r["step"], r["loss"]) for r in records if "loss" in r]
     val = [(r["step"], r["val_loss"]) for r in records if "val_loss" in r]
+    # time_s counts from each (re)start of the run, so a resumed run has several segments: the
+    # wall time spent is the sum of each segment's last value (steps redone after a kill included).
     seconds = [r["time_s"] for r in records if "time_s" in r]
-    return {"train": train, "val": val, "seconds": seconds[-1] if seconds else None}
+    ends = [
+        t
+        for t, following in zip(seconds, [*seconds[1:], None], strict=True)
+        if following is None or following < t
+    ]
+    return {"train": train, "val": val, "seconds": sum(ends) if ends else None}
 
 
 def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str, Any]:
@@ -177,7 +184,11 @@ def plot(payload: dict[str, Any], out: Path) -> Path:
         errors = [[v["rate"] - v["ci95"][0] for v in values], [v["ci95"][1] - v["rate"] for v in values]]
         rates.bar(x, heights, width, yerr=errors, capsize=2, label=policy)
         rates.set_xticks(
-            [i + width * (len(evaluated) - 1) / 2 for i in range(len(tasks))], tasks, rotation=35
+            [i + width * (len(evaluated) - 1) / 2 for i in range(len(tasks))],
+            tasks,
+            rotation=35,
+            ha="right",
+            fontsize=8,
         )
     rates.set(ylabel="success (95% Wilson)", ylim=(0, 1), title="success per task")
     rates.legend()
@@ -190,7 +201,7 @@ def plot(payload: dict[str, Any], out: Path) -> Path:
             )
     curves.set(
         xlabel="step",
-        ylabel="loss (heatmap CE per stage + rotation, gripper, collision CE)",
+        ylabel="loss (sum of the CE terms)",
         title="training",
     )
     curves.legend(fontsize=8)
