@@ -90,6 +90,16 @@ def test_the_inference_path_equals_the_reference(length):
             torch.testing.assert_close(state, expected_state, atol=1e-10, rtol=1e-10)
 
 
+def test_only_the_initial_state_needing_a_gradient_still_gets_one():
+    inputs = {k: v.detach() for k, v in ssd_inputs(9, seed=8).items()}
+    inputs["initial_state"].requires_grad_()
+    y, _ = ssd_chunked(**inputs, chunk=4)
+    expected, _ = ssd_reference(**inputs, chunk=4)
+    (got,) = torch.autograd.grad(y.sum(), [inputs["initial_state"]])
+    (wanted,) = torch.autograd.grad(expected.sum(), [inputs["initial_state"]])
+    torch.testing.assert_close(got, wanted, atol=1e-10, rtol=1e-10)
+
+
 @pytest.mark.parametrize("length", [5, 64])
 def test_the_skip_d_is_added_as_in_the_reference(length):
     inputs = ssd_inputs(length, seed=6)

@@ -174,7 +174,7 @@ def _ssd(
     padded = length + (-length % chunk)
     split = {"t": chunk, "g": groups}
     differentiable = torch.is_grad_enabled() and any(
-        t.requires_grad for t in (x, dt, A, B, C, D) if t is not None
+        t.requires_grad for t in (x, dt, A, B, C, D, initial_state) if t is not None
     )
     inputs = rearrange(
         _scaled_heads_major(x, dt, padded, differentiable), "b (g r) (c t) p -> b g r c t p", **split
