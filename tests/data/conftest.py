@@ -12,6 +12,17 @@ from aloha_gpa.envs import EnvConfig, RenderConfig
 SMALL = (24, 32)
 
 
+def assert_same_episode(x: Episode, y: Episode) -> None:
+    """Two read-back episodes hold the same per-step arrays, frames and outcome."""
+    for key in ("qpos", "qvel", "action", "reward"):
+        np.testing.assert_array_equal(getattr(x, key), getattr(y, key))
+    assert list(x.images) == list(y.images)
+    for camera in x.images:
+        np.testing.assert_array_equal(x.images[camera], y.images[camera])
+    outcome = ("task", "seed", "success", "max_stage")
+    assert [getattr(x.info, k) for k in outcome] == [getattr(y.info, k) for k in outcome]
+
+
 def synthetic_episode(length: int = 12, cameras=("top", "angle"), size=SMALL, seed: int = 0) -> Episode:
     """A random but well-formed episode (values are arbitrary; shapes and dtypes are the point)."""
     rng = np.random.default_rng(seed)

@@ -9,7 +9,7 @@ import pytest
 
 from aloha_gpa.data import EpisodeFormatError, read_episode, schema, summarize_episode, write_episode
 
-from .conftest import synthetic_episode
+from .conftest import assert_same_episode, synthetic_episode
 
 
 @pytest.mark.parametrize("compression", schema.COMPRESSIONS)
@@ -187,16 +187,7 @@ def test_streamed_episode_equals_the_whole_one_and_an_error_leaves_no_file(tmp_p
             writer.write_frames(step, {camera: frames[step] for camera, frames in episode.images.items()})
         writer.finish(qpos=episode.qpos, qvel=episode.qvel, action=episode.action, reward=episode.reward,
                       info=episode.info)  # fmt: skip
-    streamed = read_episode(tmp_path / "streamed.hdf5")
-    for key in ("qpos", "qvel", "action", "reward"):
-        np.testing.assert_array_equal(getattr(streamed, key), getattr(whole, key))
-    for camera in episode.images:
-        np.testing.assert_array_equal(streamed.images[camera], whole.images[camera])
-    assert (streamed.info.task, streamed.info.seed, streamed.info.max_stage) == (
-        whole.info.task,
-        whole.info.seed,
-        whole.info.max_stage,
-    )
+    assert_same_episode(read_episode(tmp_path / "streamed.hdf5"), whole)
     with pytest.raises(RuntimeError), EpisodeWriter(tmp_path / "broken.hdf5", **settings) as writer:
         writer.write_frames(0, {camera: frames[0] for camera, frames in episode.images.items()})
         raise RuntimeError("the recording failed half way")

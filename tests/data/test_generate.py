@@ -14,23 +14,14 @@ from aloha_gpa.data import read_episode, read_recording, schema, summarize_episo
 from aloha_gpa.data.generate import GenerateConfig, generate, rollout_scripted
 from aloha_gpa.envs import EnvConfig
 
-from .conftest import SMALL, small_config
+from .conftest import SMALL, assert_same_episode, small_config
 
 
 def same_files(a, b):
     names = sorted(p.name for p in a.glob("episode_*.hdf5"))
     assert names == sorted(p.name for p in b.glob("episode_*.hdf5"))
     for name in names:
-        x, y = read_episode(a / name), read_episode(b / name)
-        for key in ("qpos", "qvel", "action", "reward"):
-            np.testing.assert_array_equal(getattr(x, key), getattr(y, key))
-        for camera in x.images:
-            np.testing.assert_array_equal(x.images[camera], y.images[camera])
-        assert (x.info.seed, x.info.success, x.info.max_stage) == (
-            y.info.seed,
-            y.info.success,
-            y.info.max_stage,
-        )
+        assert_same_episode(read_episode(a / name), read_episode(b / name))
     return names
 
 

@@ -189,5 +189,9 @@ def test_an_interrupted_evaluation_resumes_from_its_journal(trained_run, tmp_pat
 
     assert [outcome(r) for r in resumed.records] == [outcome(r) for r in straight.records]
     assert len(journal.read_text().splitlines()) == 3
+    journal.write_text(f"{header[:10]}\n{first}\n")  # no readable header: nothing to trust
+    afresh = evaluate_keyframes(policy, info, **settings)
+    assert afresh.records[0] != straight.records[0]  # rerun (its seconds differ), not reused
+    assert [outcome(r) for r in afresh.records] == [outcome(r) for r in straight.records]
     with pytest.raises(ValueError, match="journal of another evaluation"):
         evaluate_keyframes(policy, info, **{**settings, "seed": 7})

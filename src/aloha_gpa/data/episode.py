@@ -219,7 +219,6 @@ class EpisodeWriter:
         if compression not in schema.COMPRESSIONS:
             raise ValueError(f"compression: {compression!r}; allowed: {list(schema.COMPRESSIONS)}")
         self.path = Path(path)
-        self.steps = steps
         self._temporary = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}")
         self._file = h5py.File(self._temporary, "w", track_order=True)
         kwargs = {"track_times": False}

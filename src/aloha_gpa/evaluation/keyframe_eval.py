@@ -15,6 +15,7 @@ episode is deterministic in its seed the result is the one an uninterrupted run 
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -125,22 +126,19 @@ class EpisodeJournal:
     def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
         self.path = Path(path)
         self.done: dict[tuple[str, int], KeyframeEpisodeRecord] = {}
-        if self.path.is_file():
-            lines = self.path.read_text().splitlines()
-            found = self._parse(lines[0]) if lines else None
-            if found is not None and found != header:
-                raise ValueError(
-                    f"{self.path}: journal of another evaluation ({found}), not {header}; "
-                    "remove it or choose another --out"
-                )
+        lines = self.path.read_text().splitlines() if self.path.is_file() else []
+        found = self._parse(lines[0]) if lines else None
+        if found is not None and found != header:
+            raise ValueError(
+                f"{self.path}: journal of another evaluation ({found}), not {header}; "
+                "remove it or choose another --out"
+            )
+        if found == header:  # a journal without a readable header names no evaluation: start afresh
             for line in lines[1:]:
                 fields = self._parse(line)
                 if fields is not None:
                     record = KeyframeEpisodeRecord(**fields)
                     self.done[(record.task, record.index)] = record
-            if found is not None:
-                self._rewrite(header)
-                return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._rewrite(header)
 
@@ -154,7 +152,9 @@ class EpisodeJournal:
     def _rewrite(self, header: dict[str, Any]) -> None:
         """The header and the complete records only (drops a cut-off last line)."""
         lines = [json.dumps(header)] + [json.dumps(asdict(record)) for record in self.done.values()]
-        self.path.write_text("\n".join(lines) + "\n")
+        temporary = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}")
+        temporary.write_text("\n".join(lines) + "\n")
+        os.replace(temporary, self.path)  # a kill here leaves the old journal, never half of one
 
     def append(self, record: KeyframeEpisodeRecord) -> None:
         with self.path.open("a") as journal:

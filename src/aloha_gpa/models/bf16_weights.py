@@ -60,7 +60,7 @@ class Bf16Weights:
         """Within the block, the cached modules hold bf16 weights (no gradients flow to them)."""
         slots = _cached_parameters(self.network)
         stamp = self._current_stamp(slots)
-        if stamp != self._stamp or len(self._copies) != len(slots):
+        if stamp != self._stamp:  # also differs when the set of cached parameters changed
             self._copies = [
                 nn.Parameter(module._parameters[name].detach().to(torch.bfloat16), requires_grad=False)
                 for module, name in slots
