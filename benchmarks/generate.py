@@ -1,4 +1,4 @@
-"""Demonstrations per minute at 480x640: 1 and 2 workers, default and fast rendering.
+"""Demonstrations per minute at 480x640: 1 and 2 workers; the scene's own, default and fast looks.
 
 Each configuration records ``--episodes`` transfer-cube demos (top camera, 50 Hz, lzf) into a
 temporary folder from scratch (pool start-up and the scripted search included) and reports
@@ -18,10 +18,16 @@ from aloha_gpa.data.generate import GenerateConfig, generate
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from common import RESULTS_DIR, machine, write_result
 
+LOOKS = {
+    "scene": RenderConfig(shadow_size=None),  # the scene's 4096 shadow map
+    "default": RenderConfig(),
+    "fast": RenderConfig.fast(),
+}
 
-def measure(episodes: int, workers: int, fast: bool) -> dict:
+
+def measure(episodes: int, workers: int, look: str) -> dict:
     with tempfile.TemporaryDirectory() as out:
-        env = EnvConfig("transfer_cube", render=RenderConfig.fast() if fast else RenderConfig())
+        env = EnvConfig("transfer_cube", render=LOOKS[look])
         config = GenerateConfig(env=env, out=out, episodes=episodes, workers=workers)
         start = time.perf_counter()
         manifest = generate(config, show_progress=False)
@@ -29,7 +35,7 @@ def measure(episodes: int, workers: int, fast: bool) -> dict:
     per_minute = 60 * episodes / seconds
     return {
         "workers": workers,
-        "render": "fast" if fast else "default",
+        "render": look,
         "episodes": episodes,
         "seconds": seconds,
         "demos_per_minute": per_minute,
@@ -56,7 +62,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=4, help="demos per configuration")
     args = parser.parse_args()
-    rows = [measure(args.episodes, workers, fast) for fast in (False, True) for workers in (1, 2)]
+    rows = [measure(args.episodes, workers, look) for look in LOOKS for workers in (1, 2)]
     print(f"{'workers':>7} {'render':<8} {'demos/min':>10} {'min for 50':>11} {'peak MB/worker':>15}")
     for r in rows:
         print(

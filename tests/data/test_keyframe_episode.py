@@ -114,7 +114,7 @@ def test_metadata_reads_back(recorded):
         assert episode.cameras == ("front", "wrist")
         expected = ENV.replace(seed=episode.seed, variation=episode.variation).to_dict()
         assert episode.env == expected | {
-            "render": {"shadows": False, "reflections": True, "multisampling": False}
+            "render": {"shadows": False, "reflections": True, "multisampling": False, "shadow_size": None}
         }
         assert len(episode) == entry["frames"] and len(episode.keyframe_steps) == entry["keyframes"]
 

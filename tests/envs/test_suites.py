@@ -96,7 +96,7 @@ def test_env_config_round_trips_through_dict_and_json():
         "cameras": ["left_wrist", "angle"],
         "image_size": [24, 32],
         "physics": "current",
-        "render": {"shadows": False, "reflections": False, "multisampling": True},
+        "render": {"shadows": False, "reflections": False, "multisampling": True, "shadow_size": None},
         "seed": 12,
         "variation": None,
     }

@@ -8,6 +8,7 @@ from pathlib import Path
 from aloha_gpa.cli.argtypes import HelpFormatter, image_size, size_text
 from aloha_gpa.data import schema
 from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig, suite_of
+from aloha_gpa.envs.config import DEFAULT_SHADOW_SIZE
 
 ALOHA = SUITES["aloha"]
 PANDA = SUITES["panda"]
@@ -59,6 +60,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--compression", choices=schema.COMPRESSIONS, default="lzf", help="image compression")
     parser.add_argument("--fast-render", action="store_true", help="no shadows, no multisampling")
     parser.add_argument(
+        "--shadow-size",
+        type=int,
+        default=DEFAULT_SHADOW_SIZE,
+        metavar="N",
+        help="shadow-map side in texels (the ALOHA scene's own is 4096: 1.5x slower, same look)",
+    )
+    parser.add_argument(
         "--physics",
         help=f"ALOHA physics profile, of {', '.join(ALOHA.physics_profiles)} (default: the first)",
     )
@@ -83,7 +91,7 @@ def _environment(args: argparse.Namespace) -> EnvConfig:
         cameras=None if args.cameras is None else tuple(args.cameras),
         image_size=args.image_size,
         physics=args.physics,
-        render=RenderConfig.fast() if fast else RenderConfig(),
+        render=RenderConfig.fast() if fast else RenderConfig(shadow_size=args.shadow_size),
     )
 
 

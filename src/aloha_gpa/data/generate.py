@@ -224,6 +224,12 @@ def _rollout_job(job: tuple[GenerateConfig, int]) -> ScriptedRollout:
     return rollout_scripted(config.env, seed, config.noise)
 
 
+def _renderer_threads(cores_per_worker: int) -> int:
+    """llvmpipe's ``LP_NUM_THREADS`` for a worker with this many cores: with one core, 0 (raster
+    in the worker's own thread, 5% faster than handing every frame to one helper thread)."""
+    return cores_per_worker if cores_per_worker > 1 else 0
+
+
 def _init_worker(gl_threads: int) -> None:
     """Give each worker's software renderer its share of the cores (llvmpipe reads it at start)."""
     os.environ.setdefault("LP_NUM_THREADS", str(gl_threads))
@@ -238,7 +244,7 @@ class WorkerPool:
 
     def __enter__(self) -> WorkerPool:
         if self.workers > 1:
-            threads = max(1, (os.cpu_count() or 1) // self.workers)
+            threads = _renderer_threads((os.cpu_count() or 1) // self.workers)
             context = multiprocessing.get_context("spawn")  # GL contexts do not survive fork
             self.pool = context.Pool(self.workers, initializer=_init_worker, initargs=(threads,))
         return self

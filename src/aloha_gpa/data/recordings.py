@@ -59,7 +59,7 @@ def _env_from_manifest(manifest: dict[str, Any], path: Path) -> EnvConfig:
         if "env" in manifest:
             return EnvConfig.from_dict(manifest["env"])
         # a manifest from before the EnvConfig: the same facts as loose fields
-        render = RenderConfig.fast() if manifest["fast_render"] else RenderConfig()
+        render = RenderConfig.fast() if manifest["fast_render"] else RenderConfig(shadow_size=None)
         fields = ("task", "control_hz", "cameras", "image_size", "physics")
         return EnvConfig.from_dict({**{key: manifest[key] for key in fields}, "render": render})
     except KeyError as error:

@@ -15,25 +15,54 @@ from typing import Any
 
 from aloha_gpa.envs.suite import Suite, suite_of
 
+DEFAULT_SHADOW_SIZE = 1024
+"""Shadow-map side (texels) of the default look: the ALOHA scene asks for 4096, whose frames a
+1024 map matches at 48 dB PSNR (visually the same) while rendering 1.5x faster on a CPU
+renderer (``benchmarks/render_look.py``)."""
+
+MAX_SHADOW_SIZE = 16384
+"""The largest texture side OpenGL implementations commonly allow (Mesa's llvmpipe: 16384)."""
+
 
 @dataclass(frozen=True)
 class RenderConfig:
-    """How camera images are drawn. The defaults keep the scene's own look.
+    """How camera images are drawn. The defaults keep the scene's look (see ``shadow_size``).
 
     Attributes:
-        shadows: draw shadow maps (the scene's lights cast them); about 3/4 of a frame's cost here.
+        shadows: draw shadow maps (the scene's lights cast them); about half a frame's cost here.
         reflections: draw reflections of reflective materials.
         multisampling: keep the scene's 4x anti-aliasing (``visual/quality/offsamples``).
+        shadow_size: side of the shadow map in texels (``visual/quality/shadowsize``); ``None``
+            keeps the scene's own (ALOHA: 4096, what configurations from before this field
+            meant). Stored as ``None`` when ``shadows`` is off, where it changes nothing.
     """
 
     shadows: bool = True
     reflections: bool = True
     multisampling: bool = True
+    shadow_size: int | None = DEFAULT_SHADOW_SIZE
+
+    def __post_init__(self) -> None:
+        size = self.shadow_size
+        if size is not None and (not _is_integer(size) or not 1 <= size <= MAX_SHADOW_SIZE):
+            raise ValueError(
+                f"shadow_size: expected None or an integer in [1, {MAX_SHADOW_SIZE}], got {size!r}"
+            )
+        object.__setattr__(self, "shadow_size", int(size) if self.shadows and size is not None else None)
 
     @classmethod
     def fast(cls) -> RenderConfig:
         """Shadows and multisampling off: about 7x cheaper frames, slightly flatter images."""
         return cls(shadows=False, reflections=True, multisampling=False)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> RenderConfig:
+        """The config stored as ``values``; one saved before ``shadow_size`` existed keeps the
+        scene's own shadow map, as it did then."""
+        try:
+            return cls(**{"shadow_size": None, **values})
+        except TypeError as error:
+            raise ValueError(f"render: {error}") from None
 
     @property
     def is_fast(self) -> bool:
@@ -173,10 +202,7 @@ class EnvConfig:
             raise ValueError(f"EnvConfig: unknown field(s) {unknown}; allowed: {sorted(names)}")
         values = dict(values)
         if isinstance(values.get("render"), dict):
-            try:
-                values["render"] = RenderConfig(**values["render"])
-            except TypeError as error:
-                raise ValueError(f"render: {error}") from None
+            values["render"] = RenderConfig.from_dict(values["render"])
         for name in ("cameras", "image_size"):
             if values.get(name) is not None:
                 values[name] = tuple(values[name])

@@ -55,6 +55,8 @@ class CameraRig:
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
         if not self.config.multisampling:
             model.vis.quality.offsamples = 0
+        if self.config.shadow_size is not None:  # read when the GL context allocates the map
+            model.vis.quality.shadowsize = self.config.shadow_size
         try:
             renderer = mujoco.Renderer(model, height, width)
         except Exception as error:  # mujoco raises FatalError or an import error from PyOpenGL

@@ -124,7 +124,7 @@ def upgrade_metadata(meta: dict[str, Any]) -> dict[str, Any]:
         cameras=tuple(data["cameras"]),
         image_size=tuple(data["image_size"]),
         physics=data["physics"],
-        render=RenderConfig.fast() if data["fast_render"] else RenderConfig(),
+        render=RenderConfig.fast() if data["fast_render"] else RenderConfig(shadow_size=None),
     )
     recording = Recording(Path(data["folder"]), env, data["episodes"])
     return {**meta, "format_version": FORMAT_VERSION, "recording": recording.to_dict()}
