@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from aloha_gpa.data import read_episode, read_recording, schema, summarize_episode
-from aloha_gpa.data.generate import GenerateConfig, generate, rollout_scripted
+from aloha_gpa.data.generate import GenerateConfig, _renderer_threads, generate, rollout_scripted
 from aloha_gpa.envs import EnvConfig
 
 from .conftest import SMALL, assert_same_episode, small_config
@@ -113,3 +113,8 @@ def test_killed_recording_resumes_to_the_same_result(tmp_path, recorded):
     manifest = json.loads((out / "manifest.json").read_text())
     assert [e["kept_from_earlier_run"] for e in manifest["episodes"]] == [True, False]
     assert same_files(reference, out) == ["episode_0.hdf5", "episode_1.hdf5"]
+
+
+def test_a_one_core_worker_rasterises_in_its_own_thread():
+    """llvmpipe's LP_NUM_THREADS per worker: 0 (no helper thread) with one core, else its cores."""
+    assert [_renderer_threads(cores) for cores in (0, 1, 2, 4)] == [0, 0, 2, 4]

@@ -3,6 +3,7 @@
 import pytest
 import torch
 import torchvision
+from einops import rearrange
 from safetensors.torch import save_file
 
 from aloha_gpa.models.backbones import ImageTokenizer, ResNetTrunk, sine_position_embedding
@@ -84,3 +85,14 @@ def test_bad_image_shape():
         ValueError, match=r"images: expected \(batch, n_cameras, 3, H, W\), got \(1, 3, 32, 32\)"
     ):
         ImageTokenizer(16)(torch.rand(1, 3, 32, 32))
+
+
+def test_position_rows_cached_under_inference_mode_serve_training_too():
+    tokenizer = ImageTokenizer(16)
+    images = torch.rand(1, 1, 3, 64, 64)
+    with torch.inference_mode():
+        tokenizer.eval()(images)
+    tokenizer.train()
+    tokens, pos = tokenizer(images)
+    (tokens + pos).sum().backward()  # an inference tensor here would refuse autograd
+    torch.testing.assert_close(pos, rearrange(sine_position_embedding(2, 2, 16), "d h w -> (h w) d"))

@@ -19,6 +19,15 @@ DEFAULT_EPISODES = {"aloha": 50, "panda": 100}
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
     """Register ``generate`` and ``inspect``."""
+    _add_generate(commands)
+    parser = commands.add_parser(
+        "inspect", help="summarise episode files or folders", formatter_class=HelpFormatter
+    )
+    parser.add_argument("paths", nargs="+", type=Path, metavar="PATH", help="episode files or data folders")
+    parser.set_defaults(run=_run_inspect)
+
+
+def _add_generate(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "generate", help="record scripted demonstrations to HDF5", formatter_class=HelpFormatter
     )
@@ -74,12 +83,6 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "--noise", type=float, default=0.0, help="ALOHA: per-step xyz noise (m) of the script"
     )
     parser.set_defaults(run=_run_generate)
-
-    parser = commands.add_parser(
-        "inspect", help="summarise episode files or folders", formatter_class=HelpFormatter
-    )
-    parser.add_argument("paths", nargs="+", type=Path, metavar="PATH", help="episode files or data folders")
-    parser.set_defaults(run=_run_inspect)
 
 
 def _environment(args: argparse.Namespace) -> EnvConfig:

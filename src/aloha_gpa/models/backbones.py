@@ -8,6 +8,7 @@ embedding. All cameras share the trunk; their tokens are concatenated view-major
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from pathlib import Path
@@ -18,6 +19,8 @@ from einops import rearrange
 from safetensors.torch import load_file
 from torch import nn
 from torchvision.ops.misc import FrozenBatchNorm2d
+
+from aloha_gpa.models.batchnorm_folding import FoldedCopy
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -59,6 +62,9 @@ class ResNetTrunk(nn.Module):
         weights: optional local ResNet18 weights file (ImageNet weights cannot be downloaded here).
     """
 
+    own_inference_weights = True
+    """Inference runs through the folded copy (``Bf16Weights`` leaves the trunk alone)."""
+
     def __init__(self, *, frozen_batchnorm: bool = False, weights: str | os.PathLike | None = None) -> None:
         super().__init__()
         norm_layer = FrozenBatchNorm2d if frozen_batchnorm else nn.BatchNorm2d
@@ -68,9 +74,17 @@ class ResNetTrunk(nn.Module):
         self.body = nn.Sequential(*list(resnet.children())[:-2])  # drop avgpool and fc
         # channels_last: oneDNN's fast convolutions (bf16 inference on AMX ran 2x faster).
         self.body.to(memory_format=torch.channels_last)
+        self._inference_body = FoldedCopy(self.body)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.body(images.contiguous(memory_format=torch.channels_last))
+        """Training, or anything that needs gradients, runs the network itself; inference (eval
+        mode, no grad) its BatchNorm-folded copy, kept in bf16 under bf16 autocast."""
+        images = images.contiguous(memory_format=torch.channels_last)
+        if self.training or torch.is_grad_enabled():
+            return self.body(images)
+        device = images.device.type
+        bf16 = torch.is_autocast_enabled(device) and torch.get_autocast_dtype(device) == torch.bfloat16
+        return self._inference_body.get(torch.bfloat16 if bf16 else torch.float32)(images)
 
 
 def sine_position_embedding(height: int, width: int, dim: int, temperature: float = 10000.0) -> torch.Tensor:
@@ -91,17 +105,30 @@ def sine_position_embedding(height: int, width: int, dim: int, temperature: floa
     return rearrange(torch.cat([pos_y, pos_x], dim=-1), "h w d -> d h w")
 
 
+@functools.lru_cache(maxsize=16)
+def _token_positions(height: int, width: int, dim: int) -> torch.Tensor:
+    """The sine embedding as (h * w, dim) rows, computed once per grid (read-only: callers copy;
+    a normal tensor even when first asked for under ``inference_mode``, so training can use it)."""
+    with torch.inference_mode(False):
+        return rearrange(sine_position_embedding(height, width, dim), "d h w -> (h w) d").contiguous()
+
+
 class ImageNormalize(nn.Module):
-    """(N, 3, H, W) uint8 (0..255) or float (0..1) -> ImageNet-normalised float."""
+    """(N, 3, H, W) uint8 (0..255) or float (0..1) -> ImageNet-normalised float.
+
+    One fused multiply-add per pixel, ``x * scale + shift`` (for uint8 ``scale`` takes the 1/255
+    in), instead of three passes over the frame; equal to ``(x / 255 - mean) / std`` up to float
+    rounding."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        mean, std = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+        self.register_buffer("scale", 1.0 / std, persistent=False)
+        self.register_buffer("shift", -mean / std, persistent=False)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        images = images.float() / 255.0 if images.dtype == torch.uint8 else images.float()
-        return (images - self.mean) / self.std
+        scale = self.scale / 255.0 if images.dtype == torch.uint8 else self.scale
+        return torch.addcmul(self.shift, images.float(), scale)
 
 
 class ImageTokenizer(nn.Module):
@@ -132,6 +159,5 @@ class ImageTokenizer(nn.Module):
         features = self.project(self.trunk(self.normalize(images.flatten(0, 1))))  # (b*c, d, h, w)
         height, width = features.shape[-2:]
         tokens = rearrange(features, "(b c) d h w -> b (c h w) d", b=batch, c=cameras)
-        grid = sine_position_embedding(height, width, self.d_model).to(features.device)
-        pos = rearrange(grid, "d h w -> (h w) d").repeat(cameras, 1)
+        pos = _token_positions(height, width, self.d_model).to(features.device).repeat(cameras, 1)
         return tokens, pos.to(tokens.dtype)

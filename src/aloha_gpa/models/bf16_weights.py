@@ -23,11 +23,17 @@ CACHED = {nn.Linear: ("weight",), nn.Conv2d: ("weight",), nn.MultiheadAttention:
 
 
 def _cached_parameters(network: nn.Module) -> list[tuple[nn.Module, str]]:
-    found = []
-    for module in network.modules():
+    """The (module, parameter name) slots to cache; a module with ``own_inference_weights`` set
+    (e.g. the ResNet trunk, which infers through its own folded copy) is skipped with its children."""
+    found, pending = [], [network]
+    while pending:
+        module = pending.pop()
+        if module is not network and getattr(module, "own_inference_weights", False):
+            continue
         for kind, names in CACHED.items():
             if isinstance(module, kind):
                 found += [(module, name) for name in names if getattr(module, name, None) is not None]
+        pending.extend(reversed(list(module.children())))
     return found
 
 
