@@ -28,7 +28,7 @@ from typing import Any
 from aloha_gpa.evaluation import wilson_interval
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
-from common import RESULTS_DIR, in_parallel, machine, run_command, trained_step
+from common import RESULTS_DIR, in_parallel, machine, require_trained, run_command, trained_step
 
 EVAL_SEED = 1000
 """Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
@@ -217,6 +217,7 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
     if trained_step(run) > 0:
         print(f"resuming {cell.data_name}/{cell.name} at step {trained_step(run)} of {steps}", flush=True)
         run_command(["train", "--resume", str(run), "--steps", str(steps)], threads, log)
+        require_trained(run, steps)
         return
     size = input_size(cell)
     argv = [
@@ -241,6 +242,7 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
         argv += ["--grasp-checkpoint", str(layout.grasp(cell, size))]
     print(f"training {cell.data_name}/{cell.name} ({steps} steps, {threads} threads)", flush=True)
     run_command(argv, threads, log)
+    require_trained(run, steps)
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,17 @@ def trained_step(run: Path) -> int:
     return json.loads(trainer.read_text())["step"] if trainer.is_file() else 0
 
 
+def require_trained(run: Path, steps: int | None = None) -> None:
+    """Refuse to go on from a run short of its budget (``steps``, default its config's): a run
+    stopped by SIGTERM saves ``last`` and exits normally, and must not be evaluated as finished."""
+    target = steps or json.loads((run / "config.json").read_text())["train"]["steps"]
+    if trained_step(run) < target:
+        raise RuntimeError(
+            f"{run}: trained to step {trained_step(run)} of {target} (stopped early); "
+            "rerun the command to continue"
+        )
+
+
 def in_parallel(function, items: list, jobs: int) -> None:
     """``function(item, threads)`` for every item, ``jobs`` at a time, threads shared out."""
     threads = max(1, (os.cpu_count() or 1) // jobs)

@@ -25,7 +25,7 @@ from aloha_gpa.envs import SUITES
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_keyframe_model
-from common import RESULTS_DIR, in_parallel, machine, run_command, trained_step
+from common import RESULTS_DIR, in_parallel, machine, require_trained, run_command, trained_step
 
 TASKS = SUITES["panda"].tasks
 POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
@@ -88,6 +88,7 @@ def evaluate(root: Path, args: argparse.Namespace) -> None:
         out = evaluation_folder(root, policy, args.episodes)
         if (out / "eval_info.json").is_file():
             return
+        require_trained(root / "runs" / policy)
         checkpoint = root / "runs" / policy / "checkpoints" / "last"
         argv = ["eval", "--checkpoint", str(checkpoint), "--tasks", *args.tasks]
         argv += ["--episodes", str(args.episodes), "--seed", str(EVAL_SEED), "--out", str(out)]

@@ -92,3 +92,29 @@ def test_the_paper_plan_is_the_issue_matrix():
     wide = [c for c in cells if c.image_size == (240, 320)]
     assert {c.policy for c in wide} == {"act", "gpa_ram"} and {c.task for c in wide} == {"insertion"}
     assert aloha_table.paper_plan().eval_episodes == 200
+
+
+def fake_run(run: Path, step: int, budget: int) -> None:
+    """A run folder as the trainer leaves it: its budget in config.json, ``last`` at ``step``."""
+    (run / "checkpoints" / "last").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"train": {"steps": budget}}))
+    (run / "checkpoints" / "last" / "trainer.json").write_text(json.dumps({"step": step}))
+
+
+def test_a_run_stopped_early_is_not_taken_for_finished(tmp_path, monkeypatch):
+    """A SIGTERM-stopped train exits 0 with ``last`` short of the budget: the table stops there
+    (its evaluations would otherwise be cached as the finished run's)."""
+    layout, cell = aloha_table.Layout(tmp_path), PLAN.cells[0]
+    stopped_at = []
+
+    def train_stopped_by_sigterm(argv, threads, log):
+        fake_run(layout.run(cell), 5, 20)
+        stopped_at.append(argv[0])
+
+    monkeypatch.setattr(aloha_table, "run_command", train_stopped_by_sigterm)
+    with pytest.raises(RuntimeError, match=r"trained to step 5 of 20 \(stopped early\); rerun"):
+        aloha_table.train_cell(PLAN, layout, cell, threads=1)
+    assert stopped_at == ["train"]
+    aloha_table.require_trained(layout.run(cell), 5)  # within its budget: fine
+    with pytest.raises(RuntimeError, match=r"of 20 \(stopped early\)"):
+        aloha_table.require_trained(layout.run(cell))  # the budget from config.json
