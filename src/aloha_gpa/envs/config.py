@@ -52,7 +52,7 @@ class RenderConfig:
 
     @classmethod
     def fast(cls) -> RenderConfig:
-        """Shadows and multisampling off: about 7x cheaper frames, slightly flatter images."""
+        """Shadows and multisampling off: frames about 6x cheaper than the default, flatter (33 dB)."""
         return cls(shadows=False, reflections=True, multisampling=False)
 
     @classmethod
