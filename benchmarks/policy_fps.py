@@ -5,8 +5,9 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
    paper-size ACT (d 512, 8 heads, FFN 3200, 4 encoder layers, k = 100; RAM 4 layers), 480x640
    images, one camera and four, fp32 and bf16 autocast, batch 1.
 2. Encoder only (4 layers, d 512): ACT's transformer encoder vs RAM (Mamba, Mamba-2) on 300 to
-   9600 image tokens (1 to 32 views of 300) plus the 2 prefix tokens; at each token count and
-   precision the three encoders are timed in turns, and the plot's log-log axes show the slopes
+   9600 image tokens (1 to 32 views of 300) plus the 2 prefix tokens, under bf16 with the cached
+   bf16 weights the policies infer with; at each token count and precision the three encoders
+   are timed in turns, and the plot's log-log axes show the slopes
    (attention's quadratic term against the scans' linear one) and where they cross.
 3. This machine's measured matmul peak (2048^3, fp32 and bf16) and each policy's achieved rate.
 4. The keyframe policies ``rvt2`` and ``c2f_ram``: one keyframe prediction (both renders, both
@@ -28,6 +29,7 @@ import torch
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 from aloha_gpa.evaluation.speed import Latency, fps_rows, interleaved_latencies, matmul_peak
 from aloha_gpa.models import POLICY_NAMES
+from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.ram import RAMEncoder
 from aloha_gpa.models.transformer import TransformerEncoder
 from common import RESULTS_DIR, machine, write_result
@@ -55,8 +57,10 @@ def encoder_latencies(tokens: int, bf16: bool, iterations: int) -> dict[str, Lat
     pos = torch.randn(2 + tokens, D_MODEL)
 
     def call_of(encoder: torch.nn.Module):
+        weights = Bf16Weights(encoder)  # as the policies infer: bf16 weights cast once, not per call
+
         def call() -> None:
-            with torch.inference_mode(), torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+            with torch.inference_mode(), weights.autocast("cpu", enabled=bf16):
                 encoder(x, pos)
 
         return call
