@@ -27,9 +27,10 @@ from aloha_gpa.data.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from common import RESULTS_DIR, machine, write_result
 
-SCENE = RenderConfig(shadow_size=None)
+REFERENCE = "scene (4096)"
+"""The look every other is compared with: the scene's own shadow map."""
 LOOKS: dict[str, RenderConfig] = {
-    "scene (4096)": SCENE,
+    REFERENCE: RenderConfig(shadow_size=None),
     "shadow 2048": RenderConfig(shadow_size=2048),
     "shadow 1024 (default)": RenderConfig(),
     "shadow 512": RenderConfig(shadow_size=512),
@@ -86,7 +87,7 @@ def render_states(task: str, states: list[np.ndarray], repeats: int) -> dict[str
 def measure(tasks: list[str], every: int, repeats: int) -> list[dict]:
     """One row per look: median ms per frame, PSNR against the scene's look (all frames, worst)."""
     per_task = [render_states(task, demo_states(task, every), repeats) for task in tasks]
-    reference = np.concatenate([rendered["scene (4096)"]["frames"] for rendered in per_task])
+    reference = np.concatenate([rendered[REFERENCE]["frames"] for rendered in per_task])
     rows = []
     for name, look in LOOKS.items():
         frames = np.concatenate([rendered[name]["frames"] for rendered in per_task])

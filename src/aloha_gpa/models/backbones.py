@@ -124,10 +124,11 @@ class ImageNormalize(nn.Module):
         super().__init__()
         mean, std = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
         self.register_buffer("scale", 1.0 / std, persistent=False)
+        self.register_buffer("uint8_scale", 1.0 / (255.0 * std), persistent=False)
         self.register_buffer("shift", -mean / std, persistent=False)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        scale = self.scale / 255.0 if images.dtype == torch.uint8 else self.scale
+        scale = self.uint8_scale if images.dtype == torch.uint8 else self.scale
         return torch.addcmul(self.shift, images.float(), scale)
 
 

@@ -24,6 +24,8 @@ from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_weights
 from torchvision.ops.misc import FrozenBatchNorm2d
 
+from aloha_gpa.models.bf16_weights import tensor_stamp
+
 BATCHNORMS = (nn.BatchNorm2d, FrozenBatchNorm2d)
 
 
@@ -60,13 +62,9 @@ class FoldedCopy:
         self._copy: nn.Module | None = None
         self._stamp: tuple = ()
 
-    def _current_stamp(self, dtype: torch.dtype) -> tuple:
-        tensors = [*self.network.parameters(), *self.network.buffers()]
-        return (dtype, *((t.data_ptr(), t._version, t.device) for t in tensors))
-
     def get(self, dtype: torch.dtype = torch.float32) -> nn.Module:
         """The copy in ``dtype`` (made or remade when the network's tensors changed)."""
-        stamp = self._current_stamp(dtype)
+        stamp = (dtype, tensor_stamp([*self.network.parameters(), *self.network.buffers()]))
         if self._copy is None or stamp != self._stamp:
             self._copy, self._stamp = folded(self.network, dtype), stamp
         return self._copy

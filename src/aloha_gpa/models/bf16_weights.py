@@ -12,7 +12,7 @@ dict, a move to another device) through their version counters and storage, and 
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 
 import torch
@@ -37,6 +37,12 @@ def _cached_parameters(network: nn.Module) -> list[tuple[nn.Module, str]]:
     return found
 
 
+def tensor_stamp(tensors: Iterable[torch.Tensor]) -> list[tuple[int, int, torch.device]]:
+    """What tells a cache its tensors changed: storage, in-place version counter and device of
+    each (an optimizer step, a loaded state dict or a move all change one of them)."""
+    return [(t.data_ptr(), t._version, t.device) for t in tensors]
+
+
 class Bf16Weights:
     """The bf16 weight cache of one network (see the module docstring)."""
 
@@ -44,10 +50,6 @@ class Bf16Weights:
         self.network = network
         self._copies: list[nn.Parameter] = []
         self._stamp: list[tuple[int, int, torch.device]] = []
-
-    def _current_stamp(self, slots: list[tuple[nn.Module, str]]) -> list[tuple[int, int, torch.device]]:
-        params = [module._parameters[name] for module, name in slots]
-        return [(p.data_ptr(), p._version, p.device) for p in params]
 
     @contextmanager
     def autocast(self, device_type: str, enabled: bool) -> Iterator[None]:
@@ -65,7 +67,7 @@ class Bf16Weights:
     def swapped_in(self) -> Iterator[None]:
         """Within the block, the cached modules hold bf16 weights (no gradients flow to them)."""
         slots = _cached_parameters(self.network)
-        stamp = self._current_stamp(slots)
+        stamp = tensor_stamp(module._parameters[name] for module, name in slots)
         if stamp != self._stamp:  # also differs when the set of cached parameters changed
             self._copies = [
                 nn.Parameter(module._parameters[name].detach().to(torch.bfloat16), requires_grad=False)
