@@ -12,22 +12,38 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
 3. This machine's measured matmul peak (2048^3, fp32 and bf16) and each policy's achieved rate.
 4. The keyframe policies ``rvt2`` and ``c2f_ram``: one keyframe prediction (both renders, both
    stages, both decodes, the heads) at the ``paper`` and ``cpu`` presets, fp32 and bf16, batch 1.
+5. The four policies eager against compiled (``InferenceConfig(compile=True)``: torch.compile with
+   frozen weights), bf16, the same weights timed in turns, with the compile time.
 
-Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``.
+Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``. ``--sections``
+measures only some sections and keeps the others of the existing JSON (each section records
+when it was measured).
 
     python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--n-cameras 1 4]
         [--tokens 300 600 1200 2400 4800 9600] [--keyframe-presets paper cpu]
+        [--sections policies encoders keyframe_policies compiled]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 
 import torch
 
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
-from aloha_gpa.evaluation.speed import Latency, fps_rows, interleaved_latencies, matmul_peak
+from aloha_gpa.evaluation.speed import (
+    Latency,
+    SpeedSetting,
+    benchmark_policy,
+    chunk_flops,
+    compiled_rows,
+    fps_rows,
+    interleaved_latencies,
+    matmul_peak,
+    random_observation,
+)
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.ram import RAMEncoder
@@ -85,7 +101,11 @@ def _grouped_bars(axis, rows: list[dict], group_of, title: str, xlabel: str) -> 
 
 
 def plot(
-    policy_rows: list[dict], encoder_rows: list[dict], path, keyframe_rows: list[dict] | None = None
+    policy_rows: list[dict],
+    encoder_rows: list[dict],
+    path,
+    keyframe_rows: list[dict] | None = None,
+    compiled: list[dict] | None = None,
 ) -> None:
     import matplotlib
 
@@ -107,7 +127,11 @@ def plot(
     left.set(xscale="log", yscale="log")
     left.grid(alpha=0.3, which="both")
     left.legend(fontsize=8)
-    _grouped_bars(axes[1], policy_rows, lambda r: f"{r['policy']}, {r['cameras']} cam",
+    compiled_bars = [
+        {**r, "precision": f"{r['precision']} compiled", "median_ms": r["compiled_ms"]}
+        for r in compiled or []
+    ]
+    _grouped_bars(axes[1], policy_rows + compiled_bars, lambda r: f"{r['policy']}, {r['cameras']} cam",
                   "select_action with a fresh chunk, 480x640", "policy, cameras")  # fmt: skip
     if keyframe_rows:
         _grouped_bars(axes[2], keyframe_rows, lambda r: f"{r['policy']} ({r['preset']})",
@@ -120,9 +144,8 @@ def policy_latency_rows(args: argparse.Namespace, peaks: dict[str, float]) -> li
     """``select_action`` latency of every policy (and the Mamba-2 RAMs), with FLOP rates."""
     policy_rows = []
     for mixer, names in (("mamba", POLICY_NAMES), ("mamba2", ("ram", "gpa_ram"))):
-        rows = fps_rows(
-            names, cameras=args.n_cameras, ram_mixer=mixer, iterations=args.iterations, show=False
-        )
+        setting = SpeedSetting(cameras=args.n_cameras, ram_mixer=mixer, iterations=args.iterations)
+        rows = fps_rows(names, setting, show=False)
         for row in rows:
             if mixer != "mamba":
                 row["policy"] = f"{row['policy']}[{mixer}]"
@@ -166,6 +189,44 @@ def encoder_sweep(token_counts: list[int], iterations: int) -> list[dict]:
     return rows
 
 
+SECTIONS = ("policies", "encoders", "keyframe_policies", "compiled")
+
+
+def compiled_section(args: argparse.Namespace, peaks: dict[str, float]) -> list[dict]:
+    """Eager against compiled bf16 chunks of the four policies, with the compiled rate of peak."""
+    rows = compiled_rows(POLICY_NAMES, SpeedSetting(cameras=args.n_cameras, iterations=args.iterations))
+    for row in rows:
+        policy = benchmark_policy(row["policy"], n_cameras=row["cameras"], bf16=True)
+        gflop = chunk_flops(policy, random_observation(row["cameras"], (480, 640))) / 1e9
+        row["gflop_per_chunk"] = gflop
+        row["compiled_fraction_of_peak"] = gflop * 1e9 / (row["compiled_ms"] / 1e3) / peaks["bf16"]
+        fraction = row["compiled_fraction_of_peak"]
+        print(f"  {row['policy']} {row['cameras']} cam compiled: {fraction:.0%} of peak")
+    return rows
+
+
+def measure(section: str, args: argparse.Namespace, peaks: dict[str, float]) -> list[dict]:
+    if section == "policies":
+        return policy_latency_rows(args, peaks)
+    if section == "encoders":
+        return encoder_sweep(args.tokens, max(3, args.iterations // 2))
+    if section == "keyframe_policies":
+        iterations = max(3, args.iterations // 2)
+        return keyframe_fps_rows(("rvt2", "c2f_ram"), presets=args.keyframe_presets, iterations=iterations)
+    return compiled_section(args, peaks)
+
+
+def draw(payload: dict) -> None:
+    plot(
+        payload["policies"],
+        payload["encoders"],
+        RESULTS_DIR / "policy_fps.png",
+        payload.get("keyframe_policies"),
+        payload.get("compiled"),
+    )
+    print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=10)
@@ -174,47 +235,42 @@ def main() -> None:
     parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400, 4800, 9600])
     parser.add_argument("--keyframe-presets", nargs="*", default=["paper", "cpu"])
     parser.add_argument(
+        "--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
+        help="measure only these; the others are kept from the existing policy_fps.json",
+    )  # fmt: skip
+    parser.add_argument(
         "--plot-only",
         action="store_true",
         help="redraw policy_fps.png from policy_fps.json, measuring nothing",
     )
     args = parser.parse_args()
+    path = RESULTS_DIR / "policy_fps.json"
     if args.plot_only:
-        payload = json.loads((RESULTS_DIR / "policy_fps.json").read_text())
-        plot(
-            payload["policies"],
-            payload["encoders"],
-            RESULTS_DIR / "policy_fps.png",
-            payload.get("keyframe_policies"),
-        )
-        print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
+        draw(json.loads(path.read_text()))
         return
     torch.set_num_threads(args.threads)
+    kept = {}
+    if set(args.sections) != set(SECTIONS):
+        if not path.is_file():
+            raise SystemExit(f"--sections: {path} does not exist yet; measure all sections first")
+        kept = json.loads(path.read_text())
 
     peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
     print(
         f"matmul peak (2048^3): fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
         f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s"
     )
-    policy_rows = policy_latency_rows(args, peaks)
-    encoder_rows = encoder_sweep(args.tokens, max(3, args.iterations // 2))
-    keyframe_rows = keyframe_fps_rows(
-        ("rvt2", "c2f_ram"), presets=args.keyframe_presets, iterations=max(3, args.iterations // 2)
-    )
-
     info = machine()
-    payload = {
-        "machine": info,
-        "threads": args.threads,
-        "matmul_peak_gflops": {k: v / 1e9 for k, v in peaks.items()},
-        "policies": policy_rows,
-        "encoders": encoder_rows,
-        "keyframe_policies": keyframe_rows,
-    }
+    payload = {**kept, "machine": info, "threads": args.threads}
+    payload["matmul_peak_gflops"] = {k: v / 1e9 for k, v in peaks.items()}
+    measured = dict(kept.get("measured", {}))
+    for section in args.sections:
+        payload[section] = measure(section, args, peaks)
+        measured[section] = {"date": time.strftime("%Y-%m-%d"), "cpu": info["cpu"], "threads": args.threads}
+    payload["measured"] = measured
     print(f"machine: {info['cpu']}, {info['cores']} cores, {args.threads} torch threads, batch 1")
     print(f"wrote {write_result('policy_fps', payload)}")
-    plot(policy_rows, encoder_rows, RESULTS_DIR / "policy_fps.png", keyframe_rows)
-    print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
+    draw(payload)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,10 @@ def test_eval_oracle_writes_eval_info(tmp_path, capsys):
             "episodes: expected an integer >= 1, got 0",
         ),
         (["--oracle"], "--oracle needs --task"),
+        (
+            ["--oracle", "--task", "insertion", "--compile"],
+            "--temporal-ensemble and --compile apply to --checkpoint only",
+        ),
         (["--checkpoint", "missing-run"], "missing-run: no such run or checkpoint folder"),
     ],
 )

@@ -32,6 +32,15 @@ def test_fps_command_prints_one_row_per_policy_and_precision(capsys):
     assert len(rows) == 2 and "fp32" in rows[0] and "bf16" in rows[1] and "GFLOP/chunk" in rows[0]
 
 
+def test_fps_command_times_compiled_against_eager(capsys):
+    argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
+    assert cli([*argv, "--threads", "1", "--precision", "fp32", "--compile"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("act ")]
+    assert len(rows) == 2 and "eager" in rows[1] and "compiled" in rows[1] and "compiling took" in rows[1]
+    assert cli(["fps", "--policies", "c2f_ram", "--compile"]) == 1
+    assert "--compile: applies to the chunked-action policies" in capsys.readouterr().err
+
+
 def test_fps_command_rejects_unknown_policies(capsys):
     assert cli(["fps", "--policies", "bc"]) == 1
     assert "--policies: unknown ['bc']" in capsys.readouterr().err

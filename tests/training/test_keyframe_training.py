@@ -80,6 +80,7 @@ def test_cli_train_and_eval_a_smoke_checkpoint(keyframe_tasks, tmp_path, capsys)
         (["--tasks", "close_jar"], "--tasks: ['close_jar'] not trained on; the checkpoint knows"),
         (["--task", "insertion"], "--task: not for a keyframe policy (c2f_ram); use --tasks"),
         (["--temporal-ensemble", "0.01"], "temporal_ensemble: 'c2f_ram' predicts keyframes"),
+        (["--compile"], "compile: applies to chunked-action policies; 'c2f_ram' predicts keyframes"),
     ],
 )
 def test_eval_errors_of_a_keyframe_checkpoint_are_one_line(trained_run, capsys, arguments, message):

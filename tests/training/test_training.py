@@ -101,6 +101,10 @@ def test_smoke_training_gives_a_checkpoint_that_acts_like_the_model(
     obs = observation()
     torch.testing.assert_close(loaded.predict_action_chunk(obs), summary.policy.predict_action_chunk(obs))
     assert torch.equal(loaded.normalizer.action_std, summary.policy.normalizer.action_std)
+    if name == "act":  # one compiled load: the same chunks
+        compiled, _ = load_policy(run / "checkpoints" / "last", compile=True)
+        assert compiled.inference.compile and not loaded.inference.compile
+        torch.testing.assert_close(compiled.predict_action_chunk(obs), loaded.predict_action_chunk(obs))
 
 
 def curve(run):

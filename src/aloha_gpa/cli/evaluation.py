@@ -58,6 +58,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         metavar="M",
         help="ACT's ensembling coefficient, e.g. 0.01 (default: off, the action queue)",
     )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="chunked-action policies: infer with the network compiled by torch.compile (the first "
+        "chunk compiles; worth it for paper-size models)",
+    )
     _add_output_options(parser)
     parser.set_defaults(run=_run_eval)
 
@@ -90,8 +96,8 @@ def _oracle(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, An
 
     if args.task is None:
         raise ValueError("--oracle needs --task")
-    if args.temporal_ensemble is not None:
-        raise ValueError("--temporal-ensemble applies to --checkpoint only")
+    if args.temporal_ensemble is not None or args.compile:
+        raise ValueError("--temporal-ensemble and --compile apply to --checkpoint only")
     env = EnvConfig(
         args.task,
         control_hz=args.hz,
@@ -108,7 +114,9 @@ def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, A
     from aloha_gpa.evaluation import EvalConfig
     from aloha_gpa.training.loading import load_policy
 
-    policy, info = load_policy(args.checkpoint, temporal_ensemble=args.temporal_ensemble)
+    policy, info = load_policy(
+        args.checkpoint, temporal_ensemble=args.temporal_ensemble, compile=args.compile
+    )
     if info["family"] == "keyframe":
         return policy, info, "keyframe"
     if args.tasks is not None:

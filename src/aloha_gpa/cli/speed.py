@@ -45,6 +45,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--preset", choices=("paper", "cpu"), default="paper", help="model size")
     parser.add_argument("--ram-mixer", choices=MIXERS, default=MIXERS[0], help="the RAM's sequence mixer")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="chunked-action policies: also time them compiled (torch.compile, frozen weights) "
+        "against eager, in turns",
+    )
     parser.add_argument("--iterations", type=int, default=10, help="timed calls per policy")
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's own choice)")
     parser.set_defaults(run=_run_fps)
@@ -54,7 +60,7 @@ def _run_fps(args: argparse.Namespace) -> None:
     import torch
 
     from aloha_gpa.envs.aloha.constants import ACTION_SIZES, STATE_SIZE
-    from aloha_gpa.evaluation.speed import fps_rows, matmul_peak
+    from aloha_gpa.evaluation.speed import SpeedSetting, compiled_rows, fps_rows, matmul_peak
     from aloha_gpa.training.config import preset_model
 
     allowed = POLICY_NAMES + KEYFRAME_POLICY_NAMES
@@ -71,6 +77,8 @@ def _run_fps(args: argparse.Namespace) -> None:
         }
         print("matmul peak: " + ", ".join(f"{p} {v:.0f} GFLOP/s" for p, v in peak.items()))
     keyframe = [name for name in args.policies if name in KEYFRAME_POLICY_NAMES]
+    if keyframe and args.compile:
+        raise ValueError(f"--compile: applies to the chunked-action policies, not {keyframe}")
     if keyframe:
         from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 
@@ -87,13 +95,8 @@ def _run_fps(args: argparse.Namespace) -> None:
         return
     print(f"chunked-action policies: {size_text(args.image_size)} images, a fresh chunk per call")
     act = preset_model(args.preset, ("top",), STATE_SIZE, ACTION_SIZES["joint"])
-    fps_rows(
-        chunked,
-        cameras=args.n_cameras,
-        image_size=args.image_size,
-        precisions=args.precision,
-        act=act,
-        ram_mixer=args.ram_mixer,
-        iterations=args.iterations,
-        device=device,
-    )
+    setting = SpeedSetting(args.n_cameras, args.image_size, act, args.ram_mixer, args.iterations, device)
+    fps_rows(chunked, setting, args.precision)
+    if args.compile:
+        print("eager against compiled (the first compiled call compiles), timed in turns")
+        compiled_rows(chunked, setting, args.precision)

@@ -9,12 +9,14 @@ predicts a chunk.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
+import torch._dynamo
 from torch.utils.flop_counter import FlopCounterMode
 
 from aloha_gpa import batch as keys
@@ -100,15 +102,17 @@ def benchmark_policy(
     ram_mixer: str = "mamba",
     device: torch.device | str = "cpu",
     seed: int = 0,
+    compile: bool = False,
 ) -> Policy:
     """A randomly initialised policy for ALOHA's joint mode (paper-size ACT by default), for speed
-    measurements."""
+    measurements; the same ``seed`` gives the same weights, compiled or not."""
     if not 1 <= n_cameras <= len(CAMERA_ORDER):
         raise ValueError(f"n_cameras: expected 1..{len(CAMERA_ORDER)}, got {n_cameras}")
     torch.manual_seed(seed)
     sizes = {"state_size": STATE_SIZE, "action_size": ACTION_SIZES["joint"]}
     act = dataclasses.replace(act or ACTConfig(**sizes), cameras=CAMERA_ORDER[:n_cameras])
-    config = PolicyConfig(act=act, inference=InferenceConfig(bf16=bf16), ram_mixer=ram_mixer)
+    inference = InferenceConfig(bf16=bf16, compile=compile)
+    config = PolicyConfig(act=act, inference=inference, ram_mixer=ram_mixer)
     detector = GraspPoseDetector(n_cameras) if name.startswith("gpa_") else None
     normalizer = Normalizer.identity(act.state_size, act.action_size)
     return build_policy(name, config, normalizer, detector).to(device).eval()
@@ -116,13 +120,8 @@ def benchmark_policy(
 
 def chunk_latency(policy: Policy, obs: dict[str, torch.Tensor], iterations: int) -> Latency:
     """Latency of ``select_action`` when it has to predict a new chunk."""
-
-    def call() -> None:
-        policy.reset()
-        policy.select_action(obs)
-
     with torch.inference_mode():
-        return time_calls(call, iterations)
+        return time_calls(_chunk_call(policy, obs), iterations)
 
 
 def chunk_flops(policy: Policy, obs: dict[str, torch.Tensor]) -> int:
@@ -147,36 +146,48 @@ def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10) -> f
     return 2 * size**3 / fastest
 
 
+@dataclass(frozen=True)
+class SpeedSetting:
+    """What the rows of one measurement share: camera counts, image size, model size (``None``:
+    paper-size ACT), RAM mixer, timed calls and device."""
+
+    cameras: Sequence[int] = (1,)
+    image_size: tuple[int, int] = (480, 640)
+    act: ACTConfig | None = None
+    ram_mixer: str = "mamba"
+    iterations: int = 10
+    device: torch.device | str = "cpu"
+
+    def policy(self, name: str, n_cameras: int, precision: str, compile: bool = False) -> Policy:
+        """:func:`benchmark_policy` at this setting."""
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision: {precision!r}; allowed: ['fp32', 'bf16']")
+        return benchmark_policy(
+            name,
+            n_cameras=n_cameras,
+            image_size=self.image_size,
+            bf16=precision == "bf16",
+            act=self.act,
+            ram_mixer=self.ram_mixer,
+            device=self.device,
+            compile=compile,
+        )
+
+
 def fps_rows(
     policies: Sequence[str],
-    *,
-    cameras: Sequence[int] = (1,),
-    image_size: tuple[int, int] = (480, 640),
+    setting: SpeedSetting = SpeedSetting(),
     precisions: Sequence[str] = ("fp32", "bf16"),
-    act: ACTConfig | None = None,
-    ram_mixer: str = "mamba",
-    iterations: int = 10,
-    device: torch.device | str = "cpu",
     show: bool = True,
 ) -> list[dict]:
     """One row per (cameras, precision, policy): latency, FPS and FLOPs per chunk."""
     rows = []
-    for n_cameras in cameras:
-        obs = random_observation(n_cameras, image_size, device)
+    for n_cameras in setting.cameras:
+        obs = random_observation(n_cameras, setting.image_size, setting.device)
         for precision in precisions:
-            if precision not in ("fp32", "bf16"):
-                raise ValueError(f"precision: {precision!r}; allowed: ['fp32', 'bf16']")
             for name in policies:
-                policy = benchmark_policy(
-                    name,
-                    n_cameras=n_cameras,
-                    image_size=image_size,
-                    bf16=precision == "bf16",
-                    act=act,
-                    ram_mixer=ram_mixer,
-                    device=device,
-                )
-                latency = chunk_latency(policy, obs, iterations)
+                policy = setting.policy(name, n_cameras, precision)
+                latency = chunk_latency(policy, obs, setting.iterations)
                 row = {
                     "policy": name,
                     "cameras": n_cameras,
@@ -190,6 +201,56 @@ def fps_rows(
                 if show:
                     print(format_row(row), flush=True)
     return rows
+
+
+def compiled_rows(
+    policies: Sequence[str],
+    setting: SpeedSetting = SpeedSetting(),
+    precisions: Sequence[str] = ("bf16",),
+    show: bool = True,
+) -> list[dict]:
+    """Eager against compiled (``InferenceConfig(compile=True)``) chunk latency of each policy,
+    the same weights, timed in turns (A B A B); with the first compiled call's seconds (the
+    compilation, from an empty compile cache) and the largest difference between the chunks."""
+    rows = []
+    for n_cameras, precision, name in itertools.product(setting.cameras, precisions, policies):
+        torch._dynamo.reset()
+        obs = random_observation(n_cameras, setting.image_size, setting.device)
+        eager, compiled = (setting.policy(name, n_cameras, precision, flag) for flag in (False, True))
+        with torch.inference_mode():
+            start = time.perf_counter()
+            compiled_chunk = compiled.predict_action_chunk(obs)
+            compile_s = time.perf_counter() - start
+            difference = (compiled_chunk - eager.predict_action_chunk(obs)).abs().max().item()
+        calls = {"eager": _chunk_call(eager, obs), "compiled": _chunk_call(compiled, obs)}
+        with torch.inference_mode():
+            latency = interleaved_latencies(calls, setting.iterations)
+        row = {"policy": name, "cameras": n_cameras, "precision": precision}
+        row.update({f"{mode}_ms": 1e3 * latency[mode].median_s for mode in calls})
+        row.update(speedup=row["eager_ms"] / row["compiled_ms"], compile_s=compile_s)
+        row["max_difference"] = difference
+        rows.append(row)
+        if show:
+            print(format_compiled_row(row), flush=True)
+    return rows
+
+
+def _chunk_call(policy: Policy, obs: dict[str, torch.Tensor]) -> Callable[[], None]:
+    """``select_action`` after ``reset()``: a call that predicts a fresh chunk."""
+
+    def call() -> None:
+        policy.reset()
+        policy.select_action(obs)
+
+    return call
+
+
+def format_compiled_row(row: dict) -> str:
+    return (
+        f"{row['policy']:<14} cams {row['cameras']} {row['precision']}  eager {row['eager_ms']:8.1f} ms  "
+        f"compiled {row['compiled_ms']:8.1f} ms  {row['speedup']:4.2f}x  "
+        f"(compiling took {row['compile_s']:.0f} s; chunks differ by at most {row['max_difference']:.1e})"
+    )
 
 
 def format_row(row: dict) -> str:

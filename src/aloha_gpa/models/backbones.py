@@ -78,9 +78,10 @@ class ResNetTrunk(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Training, or anything that needs gradients, runs the network itself; inference (eval
-        mode, no grad) its BatchNorm-folded copy, kept in bf16 under bf16 autocast."""
+        mode, no grad) its BatchNorm-folded copy, kept in bf16 under bf16 autocast; under
+        ``torch.compile`` the network itself, whose BatchNorms inductor's freezing folds."""
         images = images.contiguous(memory_format=torch.channels_last)
-        if self.training or torch.is_grad_enabled():
+        if self.training or torch.is_grad_enabled() or torch.compiler.is_compiling():
             return self.body(images)
         device = images.device.type
         bf16 = torch.is_autocast_enabled(device) and torch.get_autocast_dtype(device) == torch.bfloat16
@@ -160,5 +161,8 @@ class ImageTokenizer(nn.Module):
         features = self.project(self.trunk(self.normalize(images.flatten(0, 1))))  # (b*c, d, h, w)
         height, width = features.shape[-2:]
         tokens = rearrange(features, "(b c) d h w -> b (c h w) d", b=batch, c=cameras)
-        pos = _token_positions(height, width, self.d_model).to(features.device).repeat(cameras, 1)
+        # Under torch.compile the rows are computed in the graph (a constant there); dynamo does
+        # not trace through lru_cache.
+        positions = _token_positions.__wrapped__ if torch.compiler.is_compiling() else _token_positions
+        pos = positions(height, width, self.d_model).to(features.device).repeat(cameras, 1)
         return tokens, pos.to(tokens.dtype)

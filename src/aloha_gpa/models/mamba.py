@@ -266,6 +266,7 @@ def selective_scan(
     ).mT
 
 
+@torch.compiler.disable(reason="inductor unrolls the per-step loop; the eager kernels are faster")
 def selective_scan_channels_last(
     u: torch.Tensor,
     delta: torch.Tensor,

@@ -13,7 +13,9 @@ observations and returns raw actions:
 batch also ``action`` (B, k, action_size) and ``is_pad`` (B, k) (keys: ``aloha_gpa.batch``). With
 ``bf16=True`` the network runs under bf16 autocast (the Mamba scan and the loss stay in fp32);
 inference then uses cached bf16 copies of the matmul weights (``Bf16Weights``: the same numbers
-autocast would cast to, without casting them again for every chunk).
+autocast would cast to, without casting them again for every chunk). With ``compile=True``
+inference runs the network compiled by ``torch.compile`` with frozen weights
+(``CompiledInference``); training always runs it eagerly.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from torch import nn
 from aloha_gpa import batch as keys
 from aloha_gpa.models.act import ACT, act_loss
 from aloha_gpa.models.bf16_weights import Bf16Weights
+from aloha_gpa.models.compiled_inference import CompiledInference
 from aloha_gpa.models.ensembling import TemporalEnsembler
 from aloha_gpa.models.normalizer import Normalizer
 
@@ -43,11 +46,15 @@ class InferenceConfig:
             step and the overlapping predictions are averaged (``n_action_steps`` is then 1 in
             effect); ``None`` executes chunks from the queue.
         bf16: run the network under bf16 autocast on its device.
+        compile: predict chunks with the network compiled by ``torch.compile`` (inductor, weights
+            frozen as constants; the first chunk compiles, tens of seconds on a CPU, and any
+            weight change compiles again); outputs equal the eager network's up to rounding.
     """
 
     n_action_steps: int | None = None
     temporal_ensemble: float | None = None
     bf16: bool = False
+    compile: bool = False
 
 
 class Policy(nn.Module):
@@ -70,6 +77,7 @@ class Policy(nn.Module):
         self._queue: deque[torch.Tensor] = deque()
         self.last_chunk: torch.Tensor | None = None  # the latest predicted raw chunk, for logging
         self._bf16_weights = Bf16Weights(network)
+        self._compiled = CompiledInference(network) if inference.compile else None
 
     def _precision(self) -> AbstractContextManager:
         """bf16 autocast when configured (with the cached bf16 weights at inference)."""
@@ -87,8 +95,13 @@ class Policy(nn.Module):
     def predict_action_chunk(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw actions (B, k, action_size) for the current observation (z = 0)."""
         qpos = self.normalizer.normalize_qpos(obs[keys.QPOS].float())
-        with self._precision():
-            chunk, _ = self.network(obs[keys.IMAGES], qpos)
+        if self._compiled is not None:  # inductor freezes and casts the weights itself
+            device = next(self.parameters()).device.type
+            with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.inference.bf16):
+                chunk, _ = self._compiled(obs[keys.IMAGES], qpos)
+        else:
+            with self._precision():
+                chunk, _ = self.network(obs[keys.IMAGES], qpos)
         self.last_chunk = self.normalizer.unnormalize_action(chunk.float())
         return self.last_chunk
 

@@ -21,7 +21,11 @@ from aloha_gpa.training.families import family_of
 
 
 def load_policy(
-    path: str | os.PathLike, *, temporal_ensemble: float | None = None, bf16: bool | None = None
+    path: str | os.PathLike,
+    *,
+    temporal_ensemble: float | None = None,
+    bf16: bool | None = None,
+    compile: bool = False,
 ) -> tuple[nn.Module, dict[str, Any]]:
     """The trained policy of a run or checkpoint folder, in eval mode, and its metadata.
 
@@ -30,6 +34,8 @@ def load_policy(
         temporal_ensemble: ACT's temporal-ensembling coefficient m (``None``: the action queue);
             chunked-action policies only.
         bf16: override the run's bf16 inference setting.
+        compile: predict chunks with the network compiled by ``torch.compile``
+            (``InferenceConfig.compile``); chunked-action policies only.
 
     Returns:
         (policy, info) where ``info`` holds ``family`` (``chunk`` or ``keyframe``), ``env`` (the
@@ -44,11 +50,18 @@ def load_policy(
     if config.is_keyframe:
         if temporal_ensemble is not None:
             raise ValueError(f"temporal_ensemble: {config.policy!r} predicts keyframes, not action chunks")
+        if compile:
+            raise ValueError(
+                f"compile: applies to chunked-action policies; {config.policy!r} predicts keyframes"
+            )
         config.bf16 = config.bf16 if bf16 is None else bf16
     else:
         inference = config.model.inference
         config.model.inference = dataclasses.replace(
-            inference, temporal_ensemble=temporal_ensemble, bf16=inference.bf16 if bf16 is None else bf16
+            inference,
+            temporal_ensemble=temporal_ensemble,
+            bf16=inference.bf16 if bf16 is None else bf16,
+            compile=compile,
         )
     policy = family.rebuild(config)
     missing, unexpected = policy.load_state_dict(read_tensors(folder / MODEL_FILE), strict=False)
