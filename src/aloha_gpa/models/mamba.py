@@ -266,7 +266,7 @@ def selective_scan(
     ).mT
 
 
-@torch.compiler.disable(reason="inductor unrolls the per-step loop; the eager kernels are faster")
+@torch.compiler.disable  # compiled, inductor unrolls the per-step loop: slower than this kernel
 def selective_scan_channels_last(
     u: torch.Tensor,
     delta: torch.Tensor,

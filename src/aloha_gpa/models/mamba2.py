@@ -218,7 +218,7 @@ def _cuda_chunk_scan():
     return mamba_chunk_scan_combined
 
 
-@torch.compiler.disable(reason="compiled, the chunked scan ran slower than eager")
+@torch.compiler.disable  # compiled, the chunked scan ran slower than eager
 def ssd_chunked(
     x: torch.Tensor,
     dt: torch.Tensor,
