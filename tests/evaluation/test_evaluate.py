@@ -165,6 +165,55 @@ def test_a_torch_policy_runs_in_eval_mode():
     assert not policy.training and result.episodes[0].steps == 400
 
 
+class EveryFrame:
+    """The same policy without ``needs_frames``: evaluation renders it every frame."""
+
+    def __init__(self, policy):
+        self.policy = policy
+
+    def reset(self):
+        self.policy.reset()
+
+    def select_action(self, obs):
+        return self.policy.select_action(obs)
+
+
+def tiny_act_policy(**inference):
+    from aloha_gpa.models import InferenceConfig
+
+    act = ACTConfig(state_size=14, action_size=14, d_model=32, n_heads=4, dim_feedforward=64,
+                    chunk_size=8, n_encoder_layers=1, n_vae_encoder_layers=1, latent_dim=8)  # fmt: skip
+    torch.manual_seed(0)
+    config = PolicyConfig(act=act, inference=InferenceConfig(**inference))
+    return build_policy("act", config, Normalizer.identity(14, 14))
+
+
+def test_a_queue_policy_gets_only_the_frames_it_reads_and_the_same_records(monkeypatch):
+    from aloha_gpa.envs.rendering import CameraRig
+
+    policy = tiny_act_policy()
+    renders, render = [], CameraRig.render
+    monkeypatch.setattr(CameraRig, "render", lambda rig, data: renders.append(1) or render(rig, data))
+    rendered = config(env(cameras=("top",), image_size=(48, 64), render=RenderConfig.fast()), episodes=2)
+    skipping = evaluate(policy, rendered)
+    # Per episode: the reset's frame and the frame after every 8th step, where a chunk is due.
+    assert len(renders) == 2 * (1 + 400 // 8)
+    renders.clear()
+    every = evaluate(EveryFrame(policy), rendered)
+    assert len(renders) == 2 * 401  # each episode's reset and its 400 steps
+    assert [comparable(r) for r in skipping.episodes] == [comparable(r) for r in every.episodes]
+
+
+def test_an_ensembling_policy_reads_every_frame():
+    obs = {"images": torch.zeros(1, 1, 3, 48, 64, dtype=torch.uint8), "qpos": torch.zeros(1, 14)}
+    queue, ensembling = tiny_act_policy().eval(), tiny_act_policy(temporal_ensemble=0.01).eval()
+    for policy in (queue, ensembling):
+        policy.reset()
+        assert policy.needs_frames()
+        policy.select_action(obs)
+    assert ensembling.needs_frames() and not queue.needs_frames()
+
+
 @pytest.mark.parametrize(
     ("overrides", "kwargs", "message"),
     [

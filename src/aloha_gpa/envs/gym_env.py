@@ -82,6 +82,18 @@ class SuiteGymEnv(gymnasium.Env):
         self.observation_space = space_from_spec(self._env.observation_spec())
 
     @property
+    def render_images(self) -> bool:
+        """Whether steps render the cameras (ALOHA tasks). Set it to False only while nobody looks
+        at the frames: observations then repeat the last rendered ones, at no rendering cost."""
+        return getattr(self._env.task, "render_images", True)
+
+    @render_images.setter
+    def render_images(self, value: bool) -> None:
+        if not hasattr(self._env.task, "render_images"):
+            raise AttributeError(f"render_images: the {self.task_name} task always renders")
+        self._env.task.render_images = bool(value)
+
+    @property
     def dm_control_env(self) -> control.Environment:
         """The wrapped dm_control ``Environment``."""
         return self._env

@@ -108,6 +108,32 @@ def _actions(output: torch.Tensor | np.ndarray, batch: int, action_size: int) ->
     return actions
 
 
+class _FrameSkipping:
+    """Renders a step's cameras only when the policy will look at them.
+
+    A chunked policy executing its queue reads no images between predictions (``needs_frames()``
+    says when it will), so with the action queue most steps need no rendering, the bulk of an
+    evaluation step's time on a CPU. Rendering has no effect on the physics, so the records are
+    the same as with every frame rendered (tested). Videos and step logs keep every frame, and
+    a policy without ``needs_frames`` gets every frame.
+    """
+
+    def __init__(self, env: VectorEnv, policy: EvalPolicy, *, keep_all: bool) -> None:
+        self.env = env
+        self.needs_frames = None if keep_all else getattr(policy, "needs_frames", None)
+        self.rendering = True
+        self._set(True)  # the reset's frames: every policy predicts at the first step
+
+    def _set(self, rendering: bool) -> None:
+        self.env.set_attr("render_images", rendering)
+        self.rendering = rendering
+
+    def before_step(self) -> None:
+        """Switch rendering on or off for the coming step's observation."""
+        if self.needs_frames is not None and self.needs_frames() != self.rendering:
+            self._set(not self.rendering)
+
+
 @dataclass
 class _Batch:
     """Episodes run side by side, one per env, from their first to their last step."""
@@ -136,6 +162,7 @@ class _Batch:
     def _run(self, writers: list[VideoWriter]) -> list[EpisodeRecord]:
         start = time.perf_counter()
         self.policy.reset()
+        rendering = _FrameSkipping(self.env, self.policy, keep_all=self.logger is not None or bool(writers))
         obs, info = self.env.reset(seed=self.seeds)
         returns, steps = np.zeros(len(self.seeds)), 0
         if self.logger is not None:
@@ -146,6 +173,7 @@ class _Batch:
         truncated = np.zeros(len(self.seeds), bool)
         while not truncated.all():
             actions = self._act(obs, info, steps, writers)
+            rendering.before_step()
             obs, rewards, _, truncated, info = self.env.step(actions)
             returns += rewards
             steps += 1

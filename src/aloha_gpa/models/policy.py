@@ -91,6 +91,11 @@ class Policy(nn.Module):
         if self._ensembler is not None:
             self._ensembler.reset()
 
+    def needs_frames(self) -> bool:
+        """Whether the next ``select_action`` looks at the observation's images: it predicts a
+        chunk when ensembling or when the queue is empty, and only pops the queue otherwise."""
+        return self._ensembler is not None or not self._queue
+
     @torch.no_grad()
     def predict_action_chunk(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw actions (B, k, action_size) for the current observation (z = 0)."""

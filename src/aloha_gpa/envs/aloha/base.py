@@ -67,6 +67,10 @@ class AlohaTask(base.Task):
         self.progress = EpisodeProgress()
         self.initial_env_state: np.ndarray | None = None  # the objects' qpos at the last reset
         self._rig: CameraRig | None = None
+        self.render_images = True
+        """Whether observations render the cameras; when False they repeat the last rendered
+        frames (for a caller that will not look at them, e.g. a policy between chunks)."""
+        self._frames: dict[str, np.ndarray] | None = None
 
     # --- what each task defines -------------------------------------------------------------
     @abc.abstractmethod
@@ -152,7 +156,9 @@ class AlohaTask(base.Task):
         observation[keys.QPOS] = physics.qpos()
         observation[keys.QVEL] = physics.qvel()
         observation[keys.ENV_STATE] = physics.env_state()
-        observation[keys.IMAGES] = self.camera_rig(physics).render(physics.data.ptr)
+        if self.render_images or self._frames is None:
+            self._frames = self.camera_rig(physics).render(physics.data.ptr)
+        observation[keys.IMAGES] = self._frames
         observation.update(self.controller.observe(physics))
         return observation
 
