@@ -121,7 +121,6 @@ class _FrameSkipping:
     def __init__(self, env: VectorEnv, policy: EvalPolicy, *, keep_all: bool) -> None:
         self.env = env
         self.needs_frames = None if keep_all else getattr(policy, "needs_frames", None)
-        self.rendering = True
         self._set(True)  # the reset's frames: every policy predicts at the first step
 
     def _set(self, rendering: bool) -> None:

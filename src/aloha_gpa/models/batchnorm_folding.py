@@ -24,7 +24,7 @@ from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_weights
 from torchvision.ops.misc import FrozenBatchNorm2d
 
-from aloha_gpa.models.bf16_weights import tensor_stamp
+from aloha_gpa.models.bf16_weights import network_stamp
 
 BATCHNORMS = (nn.BatchNorm2d, FrozenBatchNorm2d)
 
@@ -64,7 +64,7 @@ class FoldedCopy:
 
     def get(self, dtype: torch.dtype = torch.float32) -> nn.Module:
         """The copy in ``dtype`` (made or remade when the network's tensors changed)."""
-        stamp = (dtype, tensor_stamp([*self.network.parameters(), *self.network.buffers()]))
+        stamp = (dtype, network_stamp(self.network))
         if self._copy is None or stamp != self._stamp:
             self._copy, self._stamp = folded(self.network, dtype), stamp
         return self._copy

@@ -43,6 +43,11 @@ def tensor_stamp(tensors: Iterable[torch.Tensor]) -> list[tuple[int, int, torch.
     return [(t.data_ptr(), t._version, t.device) for t in tensors]
 
 
+def network_stamp(network: nn.Module) -> list[tuple[int, int, torch.device]]:
+    """The :func:`tensor_stamp` of every parameter and buffer of ``network``."""
+    return tensor_stamp([*network.parameters(), *network.buffers()])
+
+
 class Bf16Weights:
     """The bf16 weight cache of one network (see the module docstring)."""
 

@@ -24,7 +24,7 @@ import torch._dynamo
 import torch._inductor.config
 from torch import nn
 
-from aloha_gpa.models.bf16_weights import tensor_stamp
+from aloha_gpa.models.bf16_weights import network_stamp
 
 RECOMPILE_LIMIT = 64
 """Compiled versions kept per function. Frozen weights make every module instance its own entry:
@@ -37,11 +37,6 @@ _OWN_RECOMPILE_COUNT = {
 }
 """Where torch offers them: the limit above, counted for each compiled network on its own (so
 that several policies in one process do not share one count)."""
-
-
-def weights_stamp(network: nn.Module) -> list[tuple[int, int, torch.device]]:
-    """The stamp of every parameter and buffer of ``network`` (see ``tensor_stamp``)."""
-    return tensor_stamp([*network.parameters(), *network.buffers()])
 
 
 class CompiledInference:
@@ -63,7 +58,7 @@ class CompiledInference:
             raise RuntimeError("CompiledInference: inference only; call it under torch.no_grad()")
         if self.failed is not None:
             return self.network(*args)
-        stamp = weights_stamp(self.network)
+        stamp = network_stamp(self.network)
         if self._compiled is None or stamp != self._stamp:
             if self._compiled is not None:
                 torch._dynamo.reset()  # frozen constants of the old weights live in the cached code

@@ -80,8 +80,11 @@ class Policy(nn.Module):
         self._compiled = CompiledInference(network) if inference.compile else None
 
     def _precision(self) -> AbstractContextManager:
-        """bf16 autocast when configured (with the cached bf16 weights at inference)."""
+        """bf16 autocast when configured, with the cached bf16 weights at inference, except for
+        compiled inference (inductor freezes and casts the weights itself)."""
         device = next(self.parameters()).device.type
+        if self._compiled is not None and not torch.is_grad_enabled():
+            return torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.inference.bf16)
         return self._bf16_weights.autocast(device, self.inference.bf16)
 
     def reset(self) -> None:
@@ -100,13 +103,9 @@ class Policy(nn.Module):
     def predict_action_chunk(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw actions (B, k, action_size) for the current observation (z = 0)."""
         qpos = self.normalizer.normalize_qpos(obs[keys.QPOS].float())
-        if self._compiled is not None:  # inductor freezes and casts the weights itself
-            device = next(self.parameters()).device.type
-            with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=self.inference.bf16):
-                chunk, _ = self._compiled(obs[keys.IMAGES], qpos)
-        else:
-            with self._precision():
-                chunk, _ = self.network(obs[keys.IMAGES], qpos)
+        network = self.network if self._compiled is None else self._compiled
+        with self._precision():
+            chunk, _ = network(obs[keys.IMAGES], qpos)
         self.last_chunk = self.normalizer.unnormalize_action(chunk.float())
         return self.last_chunk
 
