@@ -20,6 +20,19 @@ def test_eval_oracle_writes_eval_info(tmp_path, capsys):
     assert "4 transfer" in captured.out and f"eval_info.json: {out / 'eval_info.json'}" in captured.out
 
 
+def test_eval_resumes_from_the_journal_in_its_out_folder(tmp_path, capsys):
+    out = tmp_path / "eval"
+    argv = ["eval", "--oracle", "--task", "transfer_cube", "--seed", "3", "--out", str(out)]
+    assert main([*argv, "--episodes", "1"]) == 0, capsys.readouterr().err
+    header, first = (out / "episodes.jsonl").read_text().splitlines()
+    assert json.loads(header)["source"] == {"oracle": "transfer_cube"}
+    assert main([*argv, "--episodes", "2"]) == 0, capsys.readouterr().err  # runs episode 1 only
+    assert (out / "episodes.jsonl").read_text().splitlines()[:2] == [header, first]
+    episodes = json.loads((out / "eval_info.json").read_text())["episodes"]
+    assert [e["seed"] for e in episodes] == [3, 4]
+    assert episodes[0]["seconds"] == json.loads(first)["seconds"]  # taken from the journal
+
+
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [

@@ -98,6 +98,33 @@ def test_vector_envs_give_the_sequential_records(current_oracle, sequential):
     assert first.seconds == second.seconds != third.seconds  # one shared batch, then the remainder
 
 
+def test_an_interrupted_evaluation_resumes_from_its_journal(current_oracle, sequential, tmp_path):
+    journal, source = tmp_path / "episodes.jsonl", {"oracle": "transfer_cube"}
+    settings = {"journal": journal, "source": source}
+    straight = evaluate(current_oracle, config(env(physics="current")), **settings)
+    assert [comparable(r) for r in straight.episodes] == [comparable(r) for r in sequential.episodes]
+    header, first, _, _ = journal.read_text().splitlines()
+    journal.write_text(f"{header}\n{first}\n{first[:10]}")  # killed while writing episode 1
+    resumed = evaluate(current_oracle, config(env(physics="current"), num_envs=2), **settings)
+    assert resumed.episodes[0] == straight.episodes[0]  # taken from the journal, seconds and all
+    assert [comparable(r) for r in resumed.episodes] == [comparable(r) for r in sequential.episodes]
+    assert resumed.episodes[1].seconds == resumed.episodes[2].seconds  # 1 and 2 ran as one batch
+    assert len(journal.read_text().splitlines()) == 4
+    with pytest.raises(ValueError, match="journal of another evaluation"):
+        evaluate(current_oracle, config(env(physics="current"), seed=7), **settings)
+    with pytest.raises(ValueError, match="journal of another evaluation"):
+        evaluate(current_oracle, config(env(physics="current")), journal=journal, source={"oracle": "x"})
+
+
+def test_a_journal_is_refused_beside_a_recording_and_needs_a_source(tmp_path):
+    journal = tmp_path / "episodes.jsonl"
+    with pytest.raises(ValueError, match=r"^journal: a recording or videos need every episode"):
+        evaluate(HoldPolicy(), config(), logger=FakeLogger(), journal=journal, source={})
+    with pytest.raises(ValueError, match=r"^source: a journal needs"):
+        evaluate(HoldPolicy(), config(), journal=journal)
+    assert not journal.exists()
+
+
 def test_oracle_rejects_an_unknown_start_state(current_oracle):
     current_oracle.reset()
     with pytest.raises(

@@ -86,12 +86,13 @@ def _add_output_options(parser: argparse.ArgumentParser) -> None:
         "--out",
         type=Path,
         metavar="DIR",
-        help="folder of eval_info.json (default: outputs/eval/<run>_<hz>hz)",
+        help="folder of eval_info.json and of episodes.jsonl, the finished episodes: a rerun with the "
+        "same --out runs only the missing ones (default: outputs/eval/<run>_<hz>hz)",
     )
     parser.add_argument("--fast-render", action="store_true", help="no shadows, no multisampling")
 
 
-def _oracle(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str]:
+def _oracle(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str, dict]:
     from aloha_gpa.evaluation import EvalConfig, ScriptedOracle
 
     if args.task is None:
@@ -105,10 +106,10 @@ def _oracle(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, An
         render=RenderConfig.fast() if args.fast_render else RenderConfig(),
     )
     config = EvalConfig(env, **settings)
-    return ScriptedOracle(env, config.seeds), config, f"oracle_{env.task}"
+    return ScriptedOracle(env, config.seeds), config, f"oracle_{env.task}", {"oracle": env.task}
 
 
-def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str]:
+def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, Any, str, dict]:
     import torch
 
     from aloha_gpa.evaluation import EvalConfig
@@ -118,7 +119,7 @@ def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, A
         args.checkpoint, temporal_ensemble=args.temporal_ensemble, compile=args.compile
     )
     if info["family"] == "keyframe":
-        return policy, info, "keyframe"
+        return policy, info, "keyframe", {}
     if args.tasks is not None:
         raise ValueError(
             f"--tasks: applies to keyframe policies; {args.checkpoint} holds the chunked-action policy "
@@ -135,7 +136,9 @@ def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, A
         env = env.replace(render=RenderConfig.fast())
     config = EvalConfig.from_training_info(info, env=env.replace(cameras=info["cameras"]), **settings)
     policy.to("cuda" if torch.cuda.is_available() else "cpu")
-    return policy, config, args.checkpoint.resolve().name
+    source = {key: info[key] for key in ("policy", "checkpoint", "step")}
+    source["checkpoint"] = str(Path(source["checkpoint"]).resolve())
+    return policy, config, args.checkpoint.resolve().name, {**source, "compile": args.compile}
 
 
 def _keyframe_oracle(args: argparse.Namespace) -> None:
@@ -166,7 +169,8 @@ def _keyframe_tasks(args: argparse.Namespace, trained: tuple[str, ...]) -> list[
 def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
     import torch
 
-    from aloha_gpa.evaluation.keyframe_eval import JOURNAL_FILE, evaluate_keyframes
+    from aloha_gpa.evaluation.journal import JOURNAL_FILE
+    from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes
 
     flags = {"--task": args.task, "--hz": args.hz, "--envs": args.num_envs != 1, "--video": args.video}
     flags["--fast-render"] = args.fast_render
@@ -194,6 +198,7 @@ def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
 
 def _run_eval(args: argparse.Namespace) -> None:
     from aloha_gpa.evaluation import evaluate
+    from aloha_gpa.evaluation.journal import JOURNAL_FILE
 
     if args.oracle and args.task in PANDA.tasks:
         _keyframe_oracle(args)
@@ -207,18 +212,21 @@ def _run_eval(args: argparse.Namespace) -> None:
         "num_envs": args.num_envs,
         "temporal_ensemble": args.temporal_ensemble,
     }
-    policy, config, name = (_oracle if args.oracle else _trained)(args, settings)
+    policy, config, name, source = (_oracle if args.oracle else _trained)(args, settings)
     if name == "keyframe":
         _keyframe_policy(args, policy, config)
         return
-    if args.rerun is None:
+    out = args.out or Path("outputs") / "eval" / f"{name}_{config.env.control_hz}hz"
+    if args.rerun is None and args.video is None:
+        result = evaluate(policy, config, journal=out / JOURNAL_FILE, source=source)
+    elif args.rerun is None:  # videos (and a recording) hold every episode: they start afresh
         result = evaluate(policy, config, video_dir=args.video)
     else:
         from aloha_gpa.viz import RolloutLogger
 
         with RolloutLogger(args.rerun) as logger:
             result = evaluate(policy, config, logger=logger, video_dir=args.video)
-    path = result.write(args.out or Path("outputs") / "eval" / f"{name}_{config.env.control_hz}hz")
+    path = result.write(out)
     print(result.format_table())
     print(f"eval_info.json: {path}")
     if args.rerun is not None:

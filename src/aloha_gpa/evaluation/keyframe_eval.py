@@ -6,16 +6,12 @@ RLBench repeats an evaluation because its planner is random; ours is determinist
 interval narrows with more seeds, not repeats. Rates carry 95% Wilson intervals; the average is
 the mean of the per-task rates (RVT's number), with the pooled count's interval beside it.
 
-An evaluation of hundreds of episodes takes most of an hour on a laptop CPU, so each finished
-episode is appended to a journal (``episodes.jsonl`` beside ``eval_info.json``); a rerun of the same
-checkpoint and seed takes the journal's episodes and runs only the missing ones, and since every
-episode is deterministic in its seed the result is the one an uninterrupted run gives.
+Each finished episode goes to a journal (``evaluation.journal``): a rerun of the same checkpoint
+and seed runs only the missing episodes and gives the result an uninterrupted run gives.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -27,6 +23,7 @@ import torch
 from tqdm import tqdm
 
 from aloha_gpa.data.keyframe_dataset import fuse_point_cloud
+from aloha_gpa.evaluation.journal import EpisodeJournal
 from aloha_gpa.evaluation.results import INFO_FILE
 from aloha_gpa.evaluation.stats import wilson_interval
 from aloha_gpa.files import write_json
@@ -111,55 +108,6 @@ class KeyframeEvalResult:
             f"(pooled {pooled['successes']}/{pooled['episodes']}, [{low:6.1%}, {high:6.1%}])"
         )
         return "\n".join(lines)
-
-
-JOURNAL_FILE = "episodes.jsonl"
-
-
-class EpisodeJournal:
-    """The finished episodes of one evaluation, one JSON line each, so an interrupted run resumes.
-
-    The first line names the evaluation (policy, checkpoint, step, first seed); a journal of another
-    evaluation is refused rather than mixed in. A line cut short by a kill is ignored.
-    """
-
-    def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
-        self.path = Path(path)
-        self.done: dict[tuple[str, int], KeyframeEpisodeRecord] = {}
-        lines = self.path.read_text().splitlines() if self.path.is_file() else []
-        found = self._parse(lines[0]) if lines else None
-        if found is not None and found != header:
-            raise ValueError(
-                f"{self.path}: journal of another evaluation ({found}), not {header}; "
-                "remove it or choose another --out"
-            )
-        if found == header:  # a journal without a readable header names no evaluation: start afresh
-            for line in lines[1:]:
-                fields = self._parse(line)
-                if fields is not None:
-                    record = KeyframeEpisodeRecord(**fields)
-                    self.done[(record.task, record.index)] = record
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._rewrite(header)
-
-    @staticmethod
-    def _parse(line: str) -> dict[str, Any] | None:
-        try:
-            return json.loads(line)
-        except json.JSONDecodeError:
-            return None
-
-    def _rewrite(self, header: dict[str, Any]) -> None:
-        """The header and the complete records only (drops a cut-off last line)."""
-        lines = [json.dumps(header)] + [json.dumps(asdict(record)) for record in self.done.values()]
-        temporary = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}")
-        temporary.write_text("\n".join(lines) + "\n")
-        os.replace(temporary, self.path)  # a kill here leaves the old journal, never half of one
-
-    def append(self, record: KeyframeEpisodeRecord) -> None:
-        with self.path.open("a") as journal:
-            journal.write(json.dumps(asdict(record)) + "\n")
-        self.done[(record.task, record.index)] = record
 
 
 def observation_batch(
@@ -276,7 +224,9 @@ def evaluate_keyframes(
     result = KeyframeEvalResult(info["policy"], info["checkpoint"], seed)
     checkpoint = str(Path(info["checkpoint"]).resolve())
     header = {"policy": info["policy"], "checkpoint": checkpoint, "step": info["step"], "first_seed": seed}
-    done = EpisodeJournal(journal, header) if journal is not None else None
+    done = None
+    if journal is not None:
+        done = EpisodeJournal(journal, header, KeyframeEpisodeRecord, lambda r: (r.task, r.index))
     progress = tqdm(total=len(tasks) * episodes, desc="eval", unit="episode", disable=not show_progress)
     for task in tasks:
         settings = {"episodes": episodes, "seed": seed, "logger": logger, "journal": done}

@@ -3,13 +3,15 @@
 Episodes never stop early (``terminate_on_success=False``): each runs its full 8 s, so the
 environments of a batch step together and a batch ends on one shared step. Episode ``i`` uses
 seed ``config.seed + i`` whether it runs alone or beside others, so with a policy that treats
-batch rows independently the records do not depend on ``config.envs``.
+batch rows independently the records do not depend on ``config.envs``, nor on which episodes an
+interrupted evaluation had finished (its journal, ``evaluation.journal``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -24,6 +26,7 @@ from aloha_gpa import batch as keys
 from aloha_gpa.data.frames import prepare_frames
 from aloha_gpa.envs.gym_env import SuiteGymEnv
 from aloha_gpa.evaluation.config import EvalConfig
+from aloha_gpa.evaluation.journal import EpisodeJournal
 from aloha_gpa.evaluation.results import EpisodeRecord, EvalResult
 from aloha_gpa.evaluation.video import VideoWriter
 
@@ -140,11 +143,14 @@ class _Batch:
     env: VectorEnv
     policy: EvalPolicy
     config: EvalConfig
-    first: int
-    seeds: list[int]
+    indices: list[int]
     device: torch.device
     logger: StepLogger | None
     video_dir: Path | None
+
+    @property
+    def seeds(self) -> list[int]:
+        return [self.config.seed + index for index in self.indices]
 
     def run(self) -> list[EpisodeRecord]:
         """Reset with the seeds, step every env to the time limit, return one record each."""
@@ -153,7 +159,7 @@ class _Batch:
                 videos.enter_context(
                     VideoWriter(self.video_dir / f"episode_{index:03d}.mp4", self.config.env.control_hz)
                 )
-                for index in range(self.first, self.first + len(self.seeds))
+                for index in self.indices
                 if self.video_dir is not None
             ]
             return self._run(writers)
@@ -166,7 +172,7 @@ class _Batch:
         returns, steps = np.zeros(len(self.seeds)), 0
         if self.logger is not None:
             self.logger.begin_episode(
-                f"episode_{self.first:03d}", task=self.config.env.task,
+                f"episode_{self.indices[0]:03d}", task=self.config.env.task,
                 control_hz=self.config.env.control_hz, seed=self.seeds[0],
             )  # fmt: skip
         truncated = np.zeros(len(self.seeds), bool)
@@ -205,7 +211,7 @@ class _Batch:
     ) -> list[EpisodeRecord]:
         records = [
             EpisodeRecord(
-                index=self.first + i,
+                index=index,
                 seed=seed,
                 max_stage=int(info["max_stage"][i]),
                 success=bool(info["is_success"][i]),
@@ -214,7 +220,7 @@ class _Batch:
                 steps=steps,
                 seconds=seconds,
             )
-            for i, seed in enumerate(self.seeds)
+            for i, (index, seed) in enumerate(zip(self.indices, self.seeds, strict=True))
         ]
         if self.logger is not None:
             first = records[0]
@@ -224,12 +230,26 @@ class _Batch:
         return records
 
 
+def journal_header(config: EvalConfig, source: dict[str, Any]) -> dict[str, Any]:
+    """What names an evaluation in its journal: ``source`` (the checkpoint and how it infers) and
+    the config without the episode count and the parallelism (neither changes an episode)."""
+    settings = {k: v for k, v in config.to_dict().items() if k not in ("episodes", "num_envs")}
+    return {"source": source, **settings}
+
+
+def open_journal(path: str | Path, config: EvalConfig, source: dict[str, Any]) -> EpisodeJournal:
+    """The journal of this evaluation at ``path`` (records keyed by episode index)."""
+    return EpisodeJournal(path, journal_header(config, source), EpisodeRecord, lambda r: r.index)
+
+
 def evaluate(
     policy: EvalPolicy,
     config: EvalConfig,
     *,
     logger: StepLogger | None = None,
     video_dir: Path | None = None,
+    journal: str | Path | None = None,
+    source: dict[str, Any] | None = None,
 ) -> EvalResult:
     """Run ``config.episodes`` full episodes of ``policy`` and record how far each got.
 
@@ -245,42 +265,77 @@ def evaluate(
         logger: records every step of every episode (``episode_000`` ...), with each newly
             predicted chunk of a policy that keeps it as ``last_chunk``; needs ``num_envs=1``.
         video_dir: folder for one mp4 per episode of the first camera, at ``control_hz`` fps.
+        journal: a path (``evaluation.journal``): episodes of the same evaluation found there are
+            taken as they are, every new one is appended, so an interrupted run continues where
+            it stopped. Not with ``logger`` or ``video_dir``, which need every episode run.
+        source: what the journal's header names besides ``config`` (needed with ``journal``):
+            the checkpoint and its inference settings, so episodes of another policy are refused.
 
     Returns:
         The configuration and one :class:`EpisodeRecord` per episode, in seed order.
     """
-    if logger is not None and config.num_envs > 1:
-        raise ValueError(f"logger: records one episode at a time; use num_envs=1, not {config.num_envs}")
+    _check_outputs(config, logger, video_dir, journal, source)
     if video_dir is not None:
-        if not config.env.cameras:
-            raise ValueError("video_dir: videos need a camera, but cameras is empty")
         video_dir = Path(video_dir)
         video_dir.mkdir(parents=True, exist_ok=True)
     if isinstance(policy, torch.nn.Module):
         policy.eval()
-    device, seeds = _policy_device(policy), config.seeds
-    records: list[EpisodeRecord] = []
+    done = None if journal is None else open_journal(journal, config, source)
+    finished = {} if done is None else done.done
+    records = [finished[i] for i in range(config.episodes) if i in finished]
+    pending = [i for i in range(config.episodes) if i not in finished]
+    settings = {"device": _policy_device(policy), "logger": logger, "video_dir": video_dir}
     bar = tqdm(
         total=config.episodes,
+        initial=len(records),
         desc=f"eval {config.env.task}",
         unit="episode",
         disable=not config.show_progress,
     )
+    with bar, torch.no_grad():
+        for batch in _batches(policy, config, pending, **settings):
+            if done is not None:
+                for record in batch:
+                    done.append(record)
+            records += batch
+            successes = sum(r.success for r in records)
+            bar.set_postfix(success=f"{successes}/{len(records)} ({successes / len(records):.0%})")
+            bar.update(len(batch))
+    return EvalResult(config, sorted(records, key=lambda r: r.index))
+
+
+def _batches(
+    policy: EvalPolicy, config: EvalConfig, pending: list[int], **settings: Any
+) -> Iterator[list[EpisodeRecord]]:
+    """The records of the ``pending`` episodes, ``config.num_envs`` at a time (a vector env of
+    each batch's size, rebuilt only when the size changes)."""
     env: VectorEnv | None = None
     try:
-        with bar, torch.no_grad():
-            for first in range(0, config.episodes, config.num_envs):
-                batch = seeds[first : first + config.num_envs]
-                if env is None or env.num_envs != len(batch):
-                    if env is not None:
-                        env.close()
-                    env = make_vector_env(config, len(batch))
-                records += _Batch(env, policy, config, first, batch, device, logger, video_dir).run()
-                successes = sum(r.success for r in records)
-                rate = f"{successes}/{len(records)} ({successes / len(records):.0%})"
-                bar.set_postfix(success=rate, refresh=False)
-                bar.update(len(batch))
+        for start in range(0, len(pending), config.num_envs):
+            indices = pending[start : start + config.num_envs]
+            if env is None or env.num_envs != len(indices):
+                if env is not None:
+                    env.close()
+                env = make_vector_env(config, len(indices))
+            yield _Batch(env, policy, config, indices, **settings).run()
     finally:
         if env is not None:
             env.close()
-    return EvalResult(config, records)
+
+
+def _check_outputs(
+    config: EvalConfig,
+    logger: StepLogger | None,
+    video_dir: Path | None,
+    journal: str | Path | None,
+    source: dict[str, Any] | None,
+) -> None:
+    """One-line errors for what ``evaluate`` cannot combine."""
+    if logger is not None and config.num_envs > 1:
+        raise ValueError(f"logger: records one episode at a time; use num_envs=1, not {config.num_envs}")
+    if journal is not None and (logger is not None or video_dir is not None):
+        raise ValueError("journal: a recording or videos need every episode run; pass no journal with them")
+    if journal is not None and source is None:
+        raise ValueError("source: a journal needs what names the evaluated policy (e.g. its checkpoint)")
+    if video_dir is not None and not config.env.cameras:
+        raise ValueError("video_dir: videos need a camera, but cameras is empty")
