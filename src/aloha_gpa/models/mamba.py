@@ -32,6 +32,8 @@ import torch.nn.functional as F
 from einops import rearrange, repeat
 from torch import nn
 
+from aloha_gpa.models import cpu_kernels
+
 DEFAULT_BLOCK = 32
 """Steps per block of the CPU scan: one saved state per block."""
 
@@ -284,7 +286,9 @@ def selective_scan_channels_last(
     """:func:`selective_scan` on (batch, L, channels) tensors (u, delta, z (b, L, d_inner); B, C
     (b, L, d_state)), the layout a ``Linear`` produces, so the mixer needs no transposes;
     ``reverse`` scans from the last step to the first (equal to flipping the inputs along L,
-    scanning, and flipping the output back, without the copies). Returns (b, L, d_inner)."""
+    scanning, and flipping the output back, without the copies). Returns (b, L, d_inner).
+    Without autograd, on the CPU, the C kernel of ``models.cpu_kernels`` runs the recurrence
+    where it is available."""
     _check_scan_shapes(u, delta, A, B, C, channels_last=True)
     if block < 1:
         raise ValueError(f"block: expected >= 1, got {block}")
@@ -308,6 +312,9 @@ def selective_scan_channels_last(
     with torch.autocast(device_type=u.device.type, enabled=False):
         u, delta = _prepare(u, delta, delta_bias, delta_softplus)
         B, C = B.to(u.dtype), C.to(u.dtype)
+        differentiable = torch.is_grad_enabled() and any(t.requires_grad for t in (u, delta, A, B, C))
+        if not differentiable and cpu_kernels.supports_selective(u, B) and cpu_kernels.available():
+            return _finish(cpu_kernels.selective_scan(u, delta, A, B, C, reverse), u, D, z, dtype)
         # Time-major and contiguous (free for batch 1): batched matmuls over (k, b) on strided
         # operands copy every matrix separately.
         u_t, delta_t, B_t, C_t = (t.transpose(0, 1).contiguous() for t in (u, delta, B, C))

@@ -34,6 +34,7 @@ import torch.nn.functional as F
 from einops import rearrange, repeat
 from torch import nn
 
+from aloha_gpa.models import cpu_kernels
 from aloha_gpa.models.mamba import _compute_dtype, depthwise_conv
 
 
@@ -228,20 +229,37 @@ def ssd_chunked(
     chunk: int,
     initial_state: torch.Tensor | None = None,
     D: torch.Tensor | None = None,
+    *,
+    reverse: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Chunked SSD scan: y (b, L, h, p) in x's dtype (plus the skip ``D`` (h,) times x, when
     given) and the final state (b, h, p, n) in float32 (float64 for float64 x). ``dt`` must
-    already be positive (softplus applied); any L works."""
+    already be positive (softplus applied); any L works. ``reverse`` scans from the last token to
+    the first (as flipping the inputs along L, scanning and flipping y back).
+
+    Without autograd, on the CPU in float32 and without an initial state, the C kernel of
+    ``models.cpu_kernels`` runs the same recurrence token by token where it is available."""
     _check_ssd_shapes(x, dt, A, B, C, chunk, initial_state)
-    fused = _cuda_chunk_scan() if x.is_cuda else None
-    if fused is not None:
-        return fused(x, dt, A, B, C, chunk, D=D, initial_states=initial_state, return_final_states=True)
     compute = _compute_dtype(x.dtype)
     with torch.autocast(device_type=x.device.type, enabled=False):
-        state = None if initial_state is None else initial_state.to(compute)
-        skip = None if D is None else D.to(compute)
-        y, final = _ssd(*(t.to(compute) for t in (x, dt, A, B, C)), chunk, state, skip)
-    return y.to(x.dtype), final
+        x32, dt, A, B, C = (t.to(compute) for t in (x, dt, A, B, C))
+        differentiable = torch.is_grad_enabled() and any(
+            t.requires_grad for t in (x, dt, A, B, C, D, initial_state) if t is not None
+        )
+        kernel = initial_state is None and not differentiable and cpu_kernels.supports(x32, B)
+        if kernel and cpu_kernels.available():
+            y, final = cpu_kernels.ssd_scan(x32, dt, A, B, C, D, reverse)
+            return y.to(x.dtype), final
+        if reverse:
+            x32, dt, B, C = (t.flip(1) for t in (x32, dt, B, C))
+        fused = _cuda_chunk_scan() if x.is_cuda else None
+        if fused is not None:
+            settings = {"D": D, "initial_states": initial_state, "return_final_states": True}
+            y, final = fused(x32, dt, A, B, C, chunk, **settings)
+        else:
+            state = None if initial_state is None else initial_state.to(compute)
+            y, final = _ssd(x32, dt, A, B, C, chunk, state, None if D is None else D.to(compute))
+    return (y.flip(1) if reverse else y).to(x.dtype), final
 
 
 class RMSNormGated(nn.Module):
@@ -336,22 +354,22 @@ class Mamba2(nn.Module):
             rearrange(C, "... (g n) -> ... g n", g=self.ngroups),
         )
 
-    def _direction(self, xbc: torch.Tensor, dt: torch.Tensor, suffix: str) -> torch.Tensor:
-        """One scan direction: xbc (b, L, conv_dim), raw dt (b, L, h) -> y + D x (b, L, d_inner)."""
+    def _direction(self, xbc: torch.Tensor, dt: torch.Tensor, suffix: str, reverse: bool) -> torch.Tensor:
+        """One scan direction: xbc (b, L, conv_dim), raw dt (b, L, h) -> y + D x (b, L, d_inner);
+        ``reverse`` is the flipped sequence's direction, computed without flipping."""
         conv = getattr(self, f"conv1d{suffix}")
-        x, B, C = self._split_xbc(self.act(depthwise_conv(xbc, conv.weight, conv.bias)))
+        x, B, C = self._split_xbc(self.act(depthwise_conv(xbc, conv.weight, conv.bias, reverse=reverse)))
         dt = F.softplus(dt.float() + getattr(self, f"dt_bias{suffix}").float())
         A = -torch.exp(getattr(self, "A_log" if not suffix else "A_b_log").float())
-        y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size, D=getattr(self, f"D{suffix}"))
+        y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size, D=getattr(self, f"D{suffix}"), reverse=reverse)
         return rearrange(y, "b l h p -> b l (h p)")
 
     def forward(self, hidden_states: torch.Tensor) -> torch.Tensor:
         """(batch, L, d_model) -> (batch, L, d_model)."""
         z, xbc, dt = torch.split(self.in_proj(hidden_states), [self.d_inner, self.conv_dim, self.nheads], -1)
-        y = self._direction(xbc, dt, "")
+        y = self._direction(xbc, dt, "", reverse=False)
         if self.bidirectional:
-            y_b = self._direction(xbc.flip(1), dt.flip(1), "_b").flip(1)
-            y = (y + y_b) / 2
+            y = (y + self._direction(xbc, dt, "_b", reverse=True)) / 2
         return self.out_proj(self.norm(y, z).to(hidden_states.dtype))
 
     def allocate_inference_cache(

@@ -1,0 +1,174 @@
+"""The C kernels of the Mamba-1 and Mamba-2 scans against the float64 oracles; the PyTorch paths
+where they are off."""
+
+import pytest
+import torch
+
+from aloha_gpa.models import cpu_kernels
+from aloha_gpa.models.mamba import Mamba, selective_scan_channels_last, selective_scan_reference
+from aloha_gpa.models.mamba2 import Mamba2, ssd_chunked, ssd_reference
+
+from .test_mamba import channels_last, scan_inputs
+from .test_mamba2 import ssd_inputs
+
+torch.set_num_threads(1)
+
+needs_kernel = pytest.mark.skipif(not cpu_kernels.available(), reason="no C compiler here")
+KERNEL, SELECTIVE = cpu_kernels.ssd_scan, cpu_kernels.selective_scan
+
+
+def float32_inputs(length, seed=0, **shape):
+    """ssd_inputs in float32 without gradients or an initial state, and a skip D."""
+    inputs = {k: v.detach().float() for k, v in ssd_inputs(length, seed=seed, **shape).items()}
+    inputs["initial_state"] = None
+    inputs["D"] = torch.randn(inputs["x"].shape[2], generator=torch.Generator().manual_seed(seed))
+    return inputs
+
+
+def flipped(tensor):
+    return None if tensor is None or tensor.dim() < 3 else tensor.flip(1)
+
+
+def reference(inputs, reverse):
+    """The oracle's y and state; for ``reverse`` on the flipped sequence, y flipped back."""
+    if not reverse:
+        return ssd_reference(**inputs, chunk=8)
+    sequence = {k: flipped(v) if k in ("x", "dt", "B", "C") else v for k, v in inputs.items()}
+    y, state = ssd_reference(**sequence, chunk=8)
+    return y.flip(1), state
+
+
+def assert_relative(actual, expected, tolerance=1e-4):
+    error = (actual.double() - expected).abs().max() / expected.abs().max()
+    assert error <= tolerance, f"relative error {error:.2e}"
+
+
+@needs_kernel
+@pytest.mark.parametrize("length", [1, 31, 302])
+@pytest.mark.parametrize("reverse", [False, True])
+def test_the_kernel_equals_the_reference(length, reverse, monkeypatch):
+    calls = []
+    monkeypatch.setattr(cpu_kernels, "ssd_scan", lambda *a: calls.append(1) or KERNEL(*a))
+    inputs = float32_inputs(length, heads=6, headdim=16, state=8, groups=3)
+    y, state = ssd_chunked(**inputs, chunk=8, reverse=reverse)
+    assert calls == [1] and y.dtype == torch.float32 and y.is_contiguous()
+    expected_y, expected_state = reference(inputs, reverse)
+    assert_relative(y, expected_y)
+    assert_relative(state, expected_state)
+
+
+@needs_kernel
+def test_strided_slices_of_one_tensor_and_two_threads_give_the_same_result():
+    inputs = float32_inputs(40, heads=4, headdim=8, state=4, groups=2)
+    x, B, C = inputs["x"], inputs["B"], inputs["C"]
+    packed = torch.cat([x.flatten(2), B.flatten(2), C.flatten(2)], dim=-1)  # as the conv output
+    views = torch.split(packed, [32, 8, 8], dim=-1)
+    x_view, B_view, C_view = (v.unflatten(-1, t.shape[2:]) for v, t in zip(views, (x, B, C), strict=True))
+    assert not x_view.is_contiguous()
+    single = KERNEL(x, inputs["dt"], inputs["A"], B, C, inputs["D"], False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        split = KERNEL(x_view, inputs["dt"], inputs["A"], B_view, C_view, inputs["D"], False)
+    finally:
+        torch.set_num_threads(threads)
+    for a, b in zip(single, split, strict=True):
+        torch.testing.assert_close(a, b, atol=0, rtol=0)
+
+
+def test_gradients_and_float64_take_the_pytorch_path(monkeypatch):
+    monkeypatch.setattr(cpu_kernels, "ssd_scan", lambda *a: pytest.fail("the kernel ran"))
+    inputs = float32_inputs(9)
+    inputs["x"].requires_grad_()
+    y, _ = ssd_chunked(**inputs, chunk=4)  # autograd: PyTorch
+    assert y.requires_grad
+    double = {k: v.detach().double() if v is not None else None for k, v in inputs.items()}
+    ssd_chunked(**double, chunk=4)  # float64: PyTorch
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_without_the_kernel_the_pytorch_path_gives_the_same(reverse, monkeypatch):
+    monkeypatch.setattr(cpu_kernels, "available", lambda: False)
+    inputs = float32_inputs(45, heads=6, headdim=16, state=8, groups=3)
+    y, state = ssd_chunked(**inputs, chunk=8, reverse=reverse)
+    expected_y, expected_state = reference(inputs, reverse)
+    assert_relative(y, expected_y)
+    assert_relative(state, expected_state)
+
+
+@needs_kernel
+def test_the_bidirectional_mixer_gives_the_same_with_and_without_the_kernel(monkeypatch):
+    torch.manual_seed(0)
+    mixer = Mamba2(32, d_state=8, headdim=16, bidirectional=True).eval()
+    tokens = torch.randn(2, 37, 32)
+    with torch.no_grad():
+        with_kernel = mixer(tokens)
+        monkeypatch.setattr(cpu_kernels, "available", lambda: False)
+        without = mixer(tokens)
+    torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
+
+
+def test_a_compiler_that_fails_warns_once_and_leaves_pytorch(monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", "false")  # exists, exits 1
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    cpu_kernels._library.cache_clear()
+    try:
+        with pytest.warns(UserWarning, match="the C scan kernels did not build"):
+            assert not cpu_kernels.available()
+        assert not cpu_kernels.available()  # cached: no second warning
+        monkeypatch.setenv("CC", "cc")
+        monkeypatch.setenv("ALOHA_GPA_CPU_KERNELS", "0")
+        cpu_kernels._library.cache_clear()
+        assert not cpu_kernels.available()
+    finally:
+        cpu_kernels._library.cache_clear()
+
+
+def mamba1_inputs(length, reverse):
+    """Float32 channels-last inputs without gradients, and the float64 reference's output."""
+    inputs = {k: v.detach() for k, v in scan_inputs(length, channels=40, state=16).items()}
+    fast, flipped = channels_last(inputs, reverse)
+    expected = selective_scan_reference(**flipped)
+    fast = {k: v.float() for k, v in fast.items()}
+    return fast, (expected.flip(-1) if reverse else expected).mT
+
+
+@needs_kernel
+@pytest.mark.parametrize("length", [1, 31, 302])
+@pytest.mark.parametrize("reverse", [False, True])
+def test_the_mamba1_kernel_equals_the_reference(length, reverse, monkeypatch):
+    calls = []
+    monkeypatch.setattr(cpu_kernels, "selective_scan", lambda *a: calls.append(1) or SELECTIVE(*a))
+    fast, expected = mamba1_inputs(length, reverse)
+    with torch.no_grad():
+        y = selective_scan_channels_last(**fast, reverse=reverse)
+    assert calls == [1] and y.dtype == torch.float32
+    assert_relative(y, expected)
+
+
+@needs_kernel
+def test_the_mamba1_kernel_splits_channels_over_threads_and_survives_strong_decay():
+    fast, _ = mamba1_inputs(50, False)
+    fast["delta"] = fast["delta"] * 200  # decays far below float32's smallest normal number
+    threads = torch.get_num_threads()
+    with torch.no_grad():
+        single = selective_scan_channels_last(**fast)
+        torch.set_num_threads(3)
+        try:
+            split = selective_scan_channels_last(**fast)
+        finally:
+            torch.set_num_threads(threads)
+    assert torch.isfinite(single).all()
+    torch.testing.assert_close(single, split, atol=0, rtol=0)
+
+
+@needs_kernel
+def test_the_mamba1_mixer_gives_the_same_with_and_without_the_kernel(monkeypatch):
+    torch.manual_seed(0)
+    mixer = Mamba(32, d_state=16, bidirectional=True).eval()
+    tokens = torch.randn(2, 37, 32)
+    with torch.no_grad():
+        with_kernel = mixer(tokens)
+        monkeypatch.setattr(cpu_kernels, "available", lambda: False)
+        without = mixer(tokens)
+    torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
