@@ -97,15 +97,30 @@ def test_without_the_kernel_the_pytorch_path_gives_the_same(reverse, monkeypatch
 
 
 @needs_kernel
-def test_the_bidirectional_mixer_gives_the_same_with_and_without_the_kernel(monkeypatch):
+@pytest.mark.parametrize("bidirectional", [True, False])
+@pytest.mark.parametrize(("length", "groups"), [(37, 1), (3, 2)])  # 3: shorter than the conv
+def test_the_mixer_gives_the_same_with_and_without_the_kernel(bidirectional, length, groups, monkeypatch):
+    calls = []
+    fused = cpu_kernels.mamba2_scans
+    monkeypatch.setattr(cpu_kernels, "mamba2_scans", lambda *a, **k: calls.append(1) or fused(*a, **k))
     torch.manual_seed(0)
-    mixer = Mamba2(32, d_state=8, headdim=16, bidirectional=True).eval()
-    tokens = torch.randn(2, 37, 32)
+    mixer = Mamba2(64, d_state=8, headdim=16, ngroups=groups, bidirectional=bidirectional).eval()
+    tokens = torch.randn(2, length, 64)
+    threads = torch.get_num_threads()
     with torch.no_grad():
         with_kernel = mixer(tokens)
+        torch.set_num_threads(3)  # the heads split over three threads
+        try:
+            split = mixer(tokens)
+        finally:
+            torch.set_num_threads(threads)
         monkeypatch.setattr(cpu_kernels, "available", lambda: False)
         without = mixer(tokens)
+    assert calls == [1, 1]
     torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(split, with_kernel, atol=0, rtol=0)
+    mixer(tokens).sum().backward()  # training: autograd through PyTorch, never the kernel
+    assert calls == [1, 1] and mixer.in_proj.weight.grad is not None
 
 
 def test_a_compiler_that_fails_warns_once_and_leaves_pytorch(monkeypatch, tmp_path):

@@ -87,12 +87,13 @@ void ssd_scan(const float *x, long x_b, long x_t, const float *dt, long dt_b, lo
     }
 }
 
-/* exp for x <= 88 (Cephes' expf: range reduction by ln 2, a degree-6 polynomial; ~1e-7 relative),
+/* exp clamped to [-87, 88] (Cephes' expf: range reduction by ln 2, a degree-6 polynomial; ~1e-7 relative),
    without calls or branches so the channel loop below vectorises: n = round(x / ln 2) by adding
    1.5 * 2^23, whose low mantissa bits then hold n, and 2^n built in the exponent field. Below -87
    it returns exp(-87) ~ 1.6e-38 instead of a denormal or 0: an absolute error under 2e-38. */
-static inline float exp_below_88(float x) {
+static inline float exp_clamped(float x) {
     x = x > -87.0f ? x : -87.0f;
+    x = x < 88.0f ? x : 88.0f;
     float shifted = x * 1.44269504088896341f + 12582912.0f;
     float n = shifted - 12582912.0f;
     float r = x - n * 0.693359375f + n * 2.12194440e-4f;
@@ -110,6 +111,8 @@ static inline float exp_below_88(float x) {
     memcpy(&scale, &bits, sizeof scale);
     return e * scale;
 }
+
+static inline float silu(float v) { return v / (1.0f + exp_clamped(-v)); }
 
 /* The Mamba-1 selective scan for channels [d_begin, d_end) of every batch row: h (N, channels) per
    row, h_t = exp(delta_t A) h_prev + delta_t u_t B_t, y_t = sum_n C_t,n h_t,n. u, delta, y rows
@@ -136,8 +139,73 @@ void selective_scan(const float *u, long u_b, long u_t, const float *delta, long
                 float *restrict hn = work + n * width;
                 float bn = bt[n], cn = ct[n];
                 for (long d = 0; d < width; d++) {
-                    hn[d] = exp_below_88(dl[d] * an[d]) * hn[d] + dl[d] * ut[d] * bn;
+                    hn[d] = exp_clamped(dl[d] * an[d]) * hn[d] + dl[d] * ut[d] * bn;
                     yt[d] += cn * hn[d];
+                }
+            }
+        }
+    }
+}
+
+/* The causal depthwise conv (reverse: anti-causal) of channel block [c0, c0 + count) at token t
+   of rows xbc (token stride x_t), plus bias, through SiLU, into out[0 .. count). */
+static inline void conv_silu(const float *xbc, long x_t, long L, long t, int reverse, long c0,
+                             long count, const float *taps, const float *bias, long width,
+                             long conv_dim, float *restrict out) {
+    for (long c = 0; c < count; c++) out[c] = bias[c0 + c];
+    for (long j = 0; j < width; j++) {
+        long shift = width - 1 - j, source = reverse ? t + shift : t - shift;
+        if (source < 0 || source >= L) continue;
+        const float *restrict row = xbc + source * x_t + c0, *restrict tap = taps + j * conv_dim + c0;
+        for (long c = 0; c < count; c++) out[c] += tap[c] * row[c];
+    }
+    for (long c = 0; c < count; c++) out[c] = silu(out[c]);
+}
+
+/* A bidirectional (directions = 2) or causal Mamba-2 mixer's scans for heads [h_begin, h_end) of
+   every batch row, from the in_proj rows xbc[b, t, conv_dim] (x, then B, then C): per direction
+   the depthwise conv + SiLU (direction 1 anti-causal: the flipped sequence's causal conv), the SSD
+   recurrence (direction 1 from the last token) with dt[dir, b, t, h] (softplus applied) and the D
+   skip; y[b, t, h * P + p] gets the mean of the directions. taps (dir, width, conv_dim), bias
+   (dir, conv_dim), A and D (dir, H); work holds L * 2 * G * N floats. */
+CLONES
+void mamba2_scans(const float *xbc, long x_b, long x_t, const float *dt, const float *taps,
+                  const float *bias, const float *A, const float *D, float *y, long y_b, long y_t,
+                  float *work, long batch, long L, long H, long P, long G, long N, long width,
+                  int directions, long h_begin, long h_end) {
+    float s[MAX_STATE], x[256], out[256];
+    long per_group = H / G, conv_dim = H * P + 2 * G * N, bc = 2 * G * N;
+    float scale = 1.0f / (float)directions;
+    for (long b = 0; b < batch; b++) {
+        const float *rows = xbc + b * x_b;
+        for (int dir = 0; dir < directions; dir++) {
+            const float *tp = taps + dir * width * conv_dim, *bs = bias + dir * conv_dim;
+            for (long t = 0; t < L; t++)
+                conv_silu(rows, x_t, L, t, dir, H * P, bc, tp, bs, width, conv_dim, work + t * bc);
+            for (long h = h_begin; h < h_end; h++) {
+                long g = h / per_group;
+                float a_h = A[dir * H + h], d_h = D[dir * H + h];
+                memset(s, 0, sizeof(float) * (size_t)(N * P));
+                for (long step = 0; step < L; step++) {
+                    long t = dir ? L - 1 - step : step;
+                    conv_silu(rows, x_t, L, t, dir, h * P, P, tp, bs, width, conv_dim, x);
+                    const float *bt = work + t * bc + g * N, *ct = work + t * bc + G * N + g * N;
+                    float d = dt[((dir * batch + b) * L + t) * H + h];
+                    float decay = expf(d * a_h);
+                    for (long p = 0; p < P; p++) out[p] = d_h * x[p];
+                    for (long n = 0; n < N; n++) {
+                        float drive = d * bt[n], read = ct[n];
+                        float *restrict sn = s + n * P;
+                        for (long p = 0; p < P; p++) {
+                            sn[p] = decay * sn[p] + drive * x[p];
+                            out[p] += read * sn[p];
+                        }
+                    }
+                    float *restrict yt = y + b * y_b + t * y_t + h * P;
+                    if (dir == 0)
+                        for (long p = 0; p < P; p++) yt[p] = scale * out[p];
+                    else
+                        for (long p = 0; p < P; p++) yt[p] += scale * out[p];
                 }
             }
         }
@@ -201,7 +269,10 @@ def _library() -> ctypes.CDLL | None:
     library.selective_scan.argtypes = [
         *rows, *rows, pointer, *rows, *rows, *rows, pointer, *integers[:4], flag, integer, integer
     ]  # fmt: skip
-    library.ssd_scan.restype = library.selective_scan.restype = None
+    library.mamba2_scans.argtypes = [
+        *rows, *[pointer] * 5, *rows, pointer, *integers, integer, flag, integer, integer
+    ]  # fmt: skip
+    library.ssd_scan.restype = library.selective_scan.restype = library.mamba2_scans.restype = None
     return library
 
 
@@ -215,15 +286,15 @@ def available() -> bool:
     return _library() is not None
 
 
+def ssd_fits(headdim: int, d_state: int) -> bool:
+    """Whether a head's (headdim, d_state) state fits the SSD kernels' buffers."""
+    return headdim <= MAX_HEADDIM and headdim * d_state <= MAX_STATE
+
+
 def supports(x: torch.Tensor, B: torch.Tensor) -> bool:
-    """Whether the SSD kernel takes these: CPU float32, headdim x d_state within its state buffer."""
-    headdim, d_state = x.shape[-1], B.shape[-1]
-    return (
-        x.device.type == "cpu"
-        and x.dtype == B.dtype == torch.float32
-        and headdim <= MAX_HEADDIM
-        and headdim * d_state <= MAX_STATE
-    )
+    """Whether the SSD kernel takes these: CPU float32, a head's state within its buffer."""
+    on_cpu = x.device.type == "cpu" and x.dtype == B.dtype == torch.float32
+    return on_cpu and ssd_fits(x.shape[-1], B.shape[-1])
 
 
 def _rows(tensor: torch.Tensor, inner: int) -> torch.Tensor:
@@ -314,4 +385,43 @@ def selective_scan(
         return (work[-1].data_ptr(), *shape)
 
     _split(library.selective_scan, common, channels, scratch)
+    return y
+
+
+def mamba2_scans(
+    xbc: torch.Tensor,
+    dt: torch.Tensor,
+    taps: torch.Tensor,
+    bias: torch.Tensor,
+    A: torch.Tensor,
+    D: torch.Tensor,
+    *,
+    heads: int,
+    groups: int,
+    d_state: int,
+) -> torch.Tensor:
+    """A Mamba-2 mixer's convs, SiLU, scans and skips in C, both directions at once: xbc (b, L,
+    conv_dim) the in_proj's x, B, C columns (any strides), dt (directions, b, L, heads) with the
+    softplus applied, taps (directions, width, conv_dim), bias (directions, conv_dim), A and D
+    (directions, heads), all float32 on the CPU; direction 1, where given, is the flipped
+    sequence's (anti-causal conv, scan from the last token). Returns the directions' mean y
+    (b, L, heads * headdim) before the gated norm."""
+    library = _library()
+    if library is None:
+        raise RuntimeError("mamba2_scans: the C kernel is not available here (see cpu_kernels.available())")
+    batch, length, conv_dim = xbc.shape
+    headdim = (conv_dim - 2 * groups * d_state) // heads
+    directions, width = taps.shape[:2]
+    xbc = _rows(xbc, 1)
+    dt, taps, bias, A, D = (t.float().contiguous() for t in (dt, taps, bias, A, D))
+    y = xbc.new_empty(batch, length, heads * headdim)
+    shape = (batch, length, heads, headdim, groups, d_state, width, directions)
+    common = (*_strided(xbc), dt.data_ptr(), taps.data_ptr(), bias.data_ptr(), A.data_ptr(), D.data_ptr())
+    work: list[torch.Tensor] = []  # per range: the B, C conv outputs, kept alive here
+
+    def scratch(first: int, last: int) -> tuple:
+        work.append(xbc.new_empty(length * 2 * groups * d_state))
+        return (*_strided(y), work[-1].data_ptr(), *shape)
+
+    _split(library.mamba2_scans, common, heads, scratch)
     return y

@@ -364,12 +364,38 @@ class Mamba2(nn.Module):
         y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size, D=getattr(self, f"D{suffix}"), reverse=reverse)
         return rearrange(y, "b l h p -> b l (h p)")
 
+    def _fused_scans(self, xbc: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
+        """Both directions' convs, scans and skips in one C kernel (inference on the CPU): the
+        directions' mean y (b, L, d_inner)."""
+        suffixes = ("", "_b") if self.bidirectional else ("",)
+        convs = [getattr(self, f"conv1d{suffix}") for suffix in suffixes]
+        return cpu_kernels.mamba2_scans(
+            xbc.float(),
+            torch.stack([F.softplus(dt.float() + getattr(self, f"dt_bias{s}").float()) for s in suffixes]),
+            torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
+            torch.stack([conv.bias for conv in convs]),
+            -torch.exp(torch.stack([self.A_log, self.A_b_log] if self.bidirectional else [self.A_log])),
+            torch.stack([getattr(self, f"D{suffix}") for suffix in suffixes]),
+            heads=self.nheads,
+            groups=self.ngroups,
+            d_state=self.d_state,
+        )
+
+    def _uses_fused_scans(self, xbc: torch.Tensor) -> bool:
+        """Inference on the CPU where the C kernels are available (and the sizes fit them)."""
+        if torch.is_grad_enabled() or xbc.device.type != "cpu":
+            return False
+        return cpu_kernels.ssd_fits(self.headdim, self.d_state) and cpu_kernels.available()
+
     def forward(self, hidden_states: torch.Tensor) -> torch.Tensor:
         """(batch, L, d_model) -> (batch, L, d_model)."""
         z, xbc, dt = torch.split(self.in_proj(hidden_states), [self.d_inner, self.conv_dim, self.nheads], -1)
-        y = self._direction(xbc, dt, "", reverse=False)
-        if self.bidirectional:
-            y = (y + self._direction(xbc, dt, "_b", reverse=True)) / 2
+        if self._uses_fused_scans(xbc):
+            y = self._fused_scans(xbc, dt)
+        else:
+            y = self._direction(xbc, dt, "", reverse=False)
+            if self.bidirectional:
+                y = (y + self._direction(xbc, dt, "_b", reverse=True)) / 2
         return self.out_proj(self.norm(y, z).to(hidden_states.dtype))
 
     def allocate_inference_cache(
