@@ -5,8 +5,10 @@ import pytest
 import torch
 import torch._dynamo
 
+from aloha_gpa.models import InferenceConfig, Normalizer, PolicyConfig, build_policy
 from aloha_gpa.models.compiled_inference import CompiledInference
 
+from .test_act import tiny_config
 from .test_policy import make, observation
 
 torch.set_num_threads(1)
@@ -31,6 +33,16 @@ def test_compiled_chunks_equal_the_eager_networks(name):
     keys = set(policy.state_dict())
     assert close(policy.predict_action_chunk(obs), eager_chunk(policy, obs), 1e-4)
     assert set(policy.state_dict()) == keys  # nothing of the compiled module is saved
+
+
+def test_a_compiled_mamba2_ram_equals_the_eager_network():
+    """The Mamba-2 mixer's C kernel runs eagerly inside the compiled graph (where it is built)."""
+    inference = InferenceConfig(n_action_steps=4, compile=True)
+    ram = {"ram_layers": 1, "ram_d_state": 8, "ram_mixer": "mamba2"}
+    config = PolicyConfig(act=tiny_config(), inference=inference, **ram)
+    policy, obs = build_policy("ram", config, Normalizer.identity(14, 14)).eval(), observation()
+    assert close(policy.predict_action_chunk(obs), eager_chunk(policy, obs), 1e-4)
+    assert policy._compiled.failed is None
 
 
 def test_compiled_bf16_runs_under_autocast_and_stays_near_fp32():

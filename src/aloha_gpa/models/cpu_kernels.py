@@ -281,6 +281,7 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="aloha_gpa_scan")
 
 
+@torch.compiler.disable  # loads (or builds) a library: run eagerly, not traced
 def available() -> bool:
     """Whether :func:`ssd_scan` runs the C kernel here."""
     return _library() is not None
@@ -313,6 +314,7 @@ def _strided(tensor: torch.Tensor) -> tuple[int, int, int]:
     return tensor.data_ptr(), tensor.stride(0), tensor.stride(1)
 
 
+@torch.compiler.disable  # a ctypes call: opaque to the compiler
 def ssd_scan(
     x: torch.Tensor,
     dt: torch.Tensor,
@@ -363,6 +365,7 @@ def supports_selective(u: torch.Tensor, B: torch.Tensor) -> bool:
     return u.device.type == "cpu" and u.dtype == B.dtype == torch.float32
 
 
+@torch.compiler.disable  # a ctypes call: opaque to the compiler
 def selective_scan(
     u: torch.Tensor, delta: torch.Tensor, A: torch.Tensor, B: torch.Tensor, C: torch.Tensor, reverse: bool
 ) -> torch.Tensor:
@@ -388,6 +391,7 @@ def selective_scan(
     return y
 
 
+@torch.compiler.disable  # a ctypes call: opaque to the compiler
 def mamba2_scans(
     xbc: torch.Tensor,
     dt: torch.Tensor,

@@ -364,6 +364,7 @@ class Mamba2(nn.Module):
         y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size, D=getattr(self, f"D{suffix}"), reverse=reverse)
         return rearrange(y, "b l h p -> b l (h p)")
 
+    @torch.compiler.disable  # the C kernel: compiled inference calls it eagerly
     def _fused_scans(self, xbc: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
         """Both directions' convs, scans and skips in one C kernel (inference on the CPU): the
         directions' mean y (b, L, d_inner)."""
