@@ -16,7 +16,9 @@ each block's decays and drives are built into one reused buffer; the mixer calls
 (batch, L, channels) tensors its projections produce (``selective_scan_channels_last``), with a
 ``reverse`` scan for the second direction, so no transposes or flips are copied.
 ``selective_scan_reference`` is the plain sequential oracle it is tested against. With
-``mamba_ssm`` installed and its CUDA kernel present, CUDA tensors use the fused kernel.
+``mamba_ssm`` installed and its CUDA kernel present, CUDA tensors use the fused kernel; for
+inference on the CPU (no autograd) the C kernel of ``models.cpu_kernels`` runs the recurrence
+where it is available.
 
 ``Mamba`` keeps ``mamba_simple``'s parameter names and initialisation, so state dicts move
 between this module and the fused implementation.

@@ -19,7 +19,9 @@ vs 18 at 64 and 15 at 16, 2 threads).
 Shapes follow ``mamba_ssm.ops.triton.ssd_combined.mamba_chunk_scan_combined``: x (b, L, h, p),
 dt (b, L, h), A (h,), B and C (b, L, g, n) with g groups (heads ``i * h/g ... (i+1) * h/g - 1``
 share group i), states (b, h, p, n). With ``mamba_ssm`` and Triton installed, CUDA tensors use
-that fused kernel instead (not exercised by this project's CPU tests).
+that fused kernel instead (not exercised by this project's CPU tests). For inference on the CPU
+(no autograd) the C kernels of ``models.cpu_kernels`` run the recurrence, and ``Mamba2`` does its
+convs, scans and skips in one kernel call where they are available.
 
 ``Mamba2`` keeps ``mamba_ssm``'s ``Mamba2`` parameter names and initialisation.
 """
