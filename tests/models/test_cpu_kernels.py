@@ -6,7 +6,7 @@ import torch
 
 from aloha_gpa.models import cpu_kernels
 from aloha_gpa.models.mamba import Mamba, selective_scan_channels_last, selective_scan_reference
-from aloha_gpa.models.mamba2 import Mamba2, ssd_chunked, ssd_reference
+from aloha_gpa.models.mamba2 import Mamba2, RMSNormGated, ssd_chunked, ssd_reference
 
 from .test_mamba import channels_last, scan_inputs
 from .test_mamba2 import ssd_inputs
@@ -187,3 +187,22 @@ def test_the_mamba1_mixer_gives_the_same_with_and_without_the_kernel(monkeypatch
         monkeypatch.setattr(cpu_kernels, "available", lambda: False)
         without = mixer(tokens)
     torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
+
+
+@needs_kernel
+@pytest.mark.parametrize("gate_dtype", [torch.float32, torch.bfloat16])
+def test_the_gated_rms_norm_kernel_equals_the_module(gate_dtype):
+    torch.manual_seed(0)
+    norm = RMSNormGated(48, group_size=24)
+    with torch.no_grad():
+        norm.weight.uniform_(0.5, 1.5)
+    y = torch.randn(2, 9, 48)
+    z = torch.randn(2, 9, 100).to(gate_dtype)[..., 10:58]  # a strided slice, as in_proj's z
+    expected = norm(y, z)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        got = cpu_kernels.gated_rms_norm(y, z, norm.weight, norm.eps, norm.group_size)
+    finally:
+        torch.set_num_threads(threads)
+    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)

@@ -1,16 +1,18 @@
-"""C kernels of the Mamba-1 and Mamba-2 scans at inference, compiled on first use where a C
-compiler is.
+"""C kernels of the Mamba-1 and Mamba-2 scans (and Mamba-2's gated norm) at inference, compiled on
+first use where a C compiler is.
 
 Without autograd a scan needs neither blocks of saved states nor chunks: the state is decayed and
 driven token by token and read out at once. The Mamba-2 (SSD) kernel keeps a (headdim, d_state)
 state per head, ``h_t = exp(dt_t A) h_{t-1} + dt_t x_t B_t``, ``y_t = h_t C_t + D x_t``; the
 Mamba-1 kernel a (d_state, d_inner) state with a decay per channel and state entry,
 ``h_t = exp(delta_t A) h_{t-1} + delta_t u_t B_t``, ``y_t = C_t h_t``, with an exp written so the
-channel loop vectorises. Each is one pass over the sequence, where the PyTorch scans run tens of
-small kernels and passes over memory per block or chunk. They read strided rows (slices of the
-projections, no copies), scan forwards or backwards (the second direction of a bidirectional
-mixer, no flips), and split heads or channels over ``torch.get_num_threads()`` Python threads
-(``ctypes`` releases the GIL). Results equal the float64 references to ~1e-7 relative (tested).
+channel loop vectorises; for ``Mamba2`` also one kernel for both directions' convs, SiLU, scans
+and skips, and one for its gated RMSNorm. Each is one pass over the sequence, where the PyTorch
+scans run tens of small kernels and passes over memory per block or chunk. They read strided rows
+(slices of the projections, no copies), scan forwards or backwards (the second direction of a
+bidirectional mixer, no flips), and split heads, channels or tokens over
+``torch.get_num_threads()`` Python threads (``ctypes`` releases the GIL). Results equal the
+float64 references to ~1e-7 relative (tested).
 
 They are built with the system's C compiler (``$CC`` or ``cc``; ``-O3``, clones for AVX-512,
 AVX2 and plain x86-64 picked at load time on x86-64 Linux) into ``$XDG_CACHE_HOME/aloha_gpa``
@@ -211,6 +213,41 @@ void mamba2_scans(const float *xbc, long x_b, long x_t, const float *dt, const f
         }
     }
 }
+
+/* Mamba-2's gated RMSNorm for tokens [t_begin, t_end) of every batch row: per group of ``group``
+   channels, g = y * silu(z), out = g / sqrt(mean(g^2) + eps) * weight. y and out (b, t, d)
+   contiguous float32; z rows strided, float32 or (z_bf16) bfloat16. */
+CLONES
+void gated_rms_norm(const float *y, const void *z, long z_b, long z_t, int z_bf16,
+                    const float *weight, float eps, float *out, long batch, long L, long d,
+                    long group, long t_begin, long t_end) {
+    for (long b = 0; b < batch; b++) {
+        for (long t = t_begin; t < t_end; t++) {
+            const float *restrict yt = y + (b * L + t) * d;
+            float *restrict ot = out + (b * L + t) * d;
+            const char *zt = (const char *)z + (b * z_b + t * z_t) * (z_bf16 ? 2 : 4);
+            for (long c = 0; c < d; c++) {
+                float gate;
+                if (z_bf16) {
+                    unsigned short half;
+                    unsigned int bits;
+                    memcpy(&half, zt + 2 * c, sizeof half);
+                    bits = (unsigned int)half << 16;
+                    memcpy(&gate, &bits, sizeof gate);
+                } else {
+                    memcpy(&gate, zt + 4 * c, sizeof gate);
+                }
+                ot[c] = yt[c] * silu(gate);
+            }
+            for (long first = 0; first < d; first += group) {
+                float squares = 0.0f;
+                for (long c = first; c < first + group; c++) squares += ot[c] * ot[c];
+                float scale = 1.0f / sqrtf(squares / (float)group + eps);
+                for (long c = first; c < first + group; c++) ot[c] = ot[c] * scale * weight[c];
+            }
+        }
+    }
+}
 """
 """The kernel (``CLONES`` is replaced by the target clones where supported)."""
 
@@ -272,7 +309,11 @@ def _library() -> ctypes.CDLL | None:
     library.mamba2_scans.argtypes = [
         *rows, *[pointer] * 5, *rows, pointer, *integers, integer, flag, integer, integer
     ]  # fmt: skip
-    library.ssd_scan.restype = library.selective_scan.restype = library.mamba2_scans.restype = None
+    library.gated_rms_norm.argtypes = [
+        pointer, pointer, integer, integer, flag, pointer, ctypes.c_float, pointer, *integers[:6]
+    ]  # fmt: skip
+    for name in ("ssd_scan", "selective_scan", "mamba2_scans", "gated_rms_norm"):
+        getattr(library, name).restype = None
     return library
 
 
@@ -429,3 +470,25 @@ def mamba2_scans(
 
     _split(library.mamba2_scans, common, heads, scratch)
     return y
+
+
+@torch.compiler.disable  # a ctypes call: opaque to the compiler
+def gated_rms_norm(
+    y: torch.Tensor, z: torch.Tensor, weight: torch.Tensor, eps: float, group: int
+) -> torch.Tensor:
+    """Mamba-2's gated RMSNorm in C: rmsnorm(y * silu(z)) * weight per ``group`` channels, y
+    (b, L, d) float32, z (b, L, d) float32 or bfloat16 (any strides), float32 out."""
+    library = _library()
+    if library is None:
+        raise RuntimeError("gated_rms_norm: the C kernel is not available here (see cpu_kernels.available())")
+    if z.dtype not in (torch.float32, torch.bfloat16):
+        z = z.float()
+    y, z, weight = y.contiguous(), _rows(z, 1), weight.float().contiguous()
+    batch, length, channels = y.shape
+    out = torch.empty_like(y)
+    common = (
+        y.data_ptr(), z.data_ptr(), z.stride(0), z.stride(1), int(z.dtype == torch.bfloat16),
+        weight.data_ptr(), eps, out.data_ptr(), batch, length, channels, group,
+    )  # fmt: skip
+    _split(library.gated_rms_norm, common, length, lambda first, last: ())
+    return out

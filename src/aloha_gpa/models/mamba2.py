@@ -394,11 +394,12 @@ class Mamba2(nn.Module):
         """(batch, L, d_model) -> (batch, L, d_model)."""
         z, xbc, dt = torch.split(self.in_proj(hidden_states), [self.d_inner, self.conv_dim, self.nheads], -1)
         if self._uses_fused_scans(xbc):
-            y = self._fused_scans(xbc, dt)
-        else:
-            y = self._direction(xbc, dt, "", reverse=False)
-            if self.bidirectional:
-                y = (y + self._direction(xbc, dt, "_b", reverse=True)) / 2
+            y, norm = self._fused_scans(xbc, dt), self.norm
+            y = cpu_kernels.gated_rms_norm(y, z, norm.weight, norm.eps, norm.group_size)
+            return self.out_proj(y.to(hidden_states.dtype))
+        y = self._direction(xbc, dt, "", reverse=False)
+        if self.bidirectional:
+            y = (y + self._direction(xbc, dt, "_b", reverse=True)) / 2
         return self.out_proj(self.norm(y, z).to(hidden_states.dtype))
 
     def allocate_inference_cache(
