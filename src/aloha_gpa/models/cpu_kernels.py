@@ -225,20 +225,17 @@ void gated_rms_norm(const float *y, const void *z, long z_b, long z_t, int z_bf1
         for (long t = t_begin; t < t_end; t++) {
             const float *restrict yt = y + (b * L + t) * d;
             float *restrict ot = out + (b * L + t) * d;
-            const char *zt = (const char *)z + (b * z_b + t * z_t) * (z_bf16 ? 2 : 4);
-            for (long c = 0; c < d; c++) {
-                float gate;
-                if (z_bf16) {
-                    unsigned short half;
-                    unsigned int bits;
-                    memcpy(&half, zt + 2 * c, sizeof half);
-                    bits = (unsigned int)half << 16;
-                    memcpy(&gate, &bits, sizeof gate);
-                } else {
-                    memcpy(&gate, zt + 4 * c, sizeof gate);
+            long offset = b * z_b + t * z_t;
+            if (z_bf16) {  /* bfloat16 is the high half of a float32 */
+                const unsigned short *restrict zt = (const unsigned short *)z + offset;
+                for (long c = 0; c < d; c++) {
+                    unsigned int bits = (unsigned int)zt[c] << 16;
+                    memcpy(ot + c, &bits, sizeof bits);
                 }
-                ot[c] = yt[c] * silu(gate);
+            } else {
+                memcpy(ot, (const float *)z + offset, sizeof(float) * (size_t)d);
             }
+            for (long c = 0; c < d; c++) ot[c] = yt[c] * silu(ot[c]);
             for (long first = 0; first < d; first += group) {
                 float squares = 0.0f;
                 for (long c = first; c < first + group; c++) squares += ot[c] * ot[c];
