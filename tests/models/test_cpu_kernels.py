@@ -14,7 +14,6 @@ from .test_mamba2 import ssd_inputs
 torch.set_num_threads(1)
 
 needs_kernel = pytest.mark.skipif(not cpu_kernels.available(), reason="no C compiler here")
-KERNEL, SELECTIVE = cpu_kernels.ssd_scan, cpu_kernels.selective_scan
 
 
 def float32_inputs(length, seed=0, **shape):
@@ -38,6 +37,13 @@ def reference(inputs, reverse):
     return y.flip(1), state
 
 
+def count_calls(monkeypatch, name):
+    """A list that grows by one on every call of ``cpu_kernels.<name>`` (which still runs)."""
+    calls, kernel = [], getattr(cpu_kernels, name)
+    monkeypatch.setattr(cpu_kernels, name, lambda *a, **k: calls.append(1) or kernel(*a, **k))
+    return calls
+
+
 def assert_relative(actual, expected, tolerance=1e-4):
     error = (actual.double() - expected).abs().max() / expected.abs().max()
     assert error <= tolerance, f"relative error {error:.2e}"
@@ -47,8 +53,7 @@ def assert_relative(actual, expected, tolerance=1e-4):
 @pytest.mark.parametrize("length", [1, 31, 302])
 @pytest.mark.parametrize("reverse", [False, True])
 def test_the_kernel_equals_the_reference(length, reverse, monkeypatch):
-    calls = []
-    monkeypatch.setattr(cpu_kernels, "ssd_scan", lambda *a: calls.append(1) or KERNEL(*a))
+    calls = count_calls(monkeypatch, "ssd_scan")
     inputs = float32_inputs(length, heads=6, headdim=16, state=8, groups=3)
     y, state = ssd_chunked(**inputs, chunk=8, reverse=reverse)
     assert calls == [1] and y.dtype == torch.float32 and y.is_contiguous()
@@ -65,11 +70,11 @@ def test_strided_slices_of_one_tensor_and_two_threads_give_the_same_result():
     views = torch.split(packed, [32, 8, 8], dim=-1)
     x_view, B_view, C_view = (v.unflatten(-1, t.shape[2:]) for v, t in zip(views, (x, B, C), strict=True))
     assert not x_view.is_contiguous()
-    single = KERNEL(x, inputs["dt"], inputs["A"], B, C, inputs["D"], False)
+    single = cpu_kernels.ssd_scan(x, inputs["dt"], inputs["A"], B, C, inputs["D"], False)
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        split = KERNEL(x_view, inputs["dt"], inputs["A"], B_view, C_view, inputs["D"], False)
+        split = cpu_kernels.ssd_scan(x_view, inputs["dt"], inputs["A"], B_view, C_view, inputs["D"], False)
     finally:
         torch.set_num_threads(threads)
     for a, b in zip(single, split, strict=True):
@@ -100,9 +105,7 @@ def test_without_the_kernel_the_pytorch_path_gives_the_same(reverse, monkeypatch
 @pytest.mark.parametrize("bidirectional", [True, False])
 @pytest.mark.parametrize(("length", "groups"), [(37, 1), (3, 2)])  # 3: shorter than the conv
 def test_the_mixer_gives_the_same_with_and_without_the_kernel(bidirectional, length, groups, monkeypatch):
-    calls = []
-    fused = cpu_kernels.mamba2_scans
-    monkeypatch.setattr(cpu_kernels, "mamba2_scans", lambda *a, **k: calls.append(1) or fused(*a, **k))
+    calls = count_calls(monkeypatch, "mamba2_scans")
     torch.manual_seed(0)
     mixer = Mamba2(64, d_state=8, headdim=16, ngroups=groups, bidirectional=bidirectional).eval()
     tokens = torch.randn(2, length, 64)
@@ -152,8 +155,7 @@ def mamba1_inputs(length, reverse):
 @pytest.mark.parametrize("length", [1, 31, 302])
 @pytest.mark.parametrize("reverse", [False, True])
 def test_the_mamba1_kernel_equals_the_reference(length, reverse, monkeypatch):
-    calls = []
-    monkeypatch.setattr(cpu_kernels, "selective_scan", lambda *a: calls.append(1) or SELECTIVE(*a))
+    calls = count_calls(monkeypatch, "selective_scan")
     fast, expected = mamba1_inputs(length, reverse)
     with torch.no_grad():
         y = selective_scan_channels_last(**fast, reverse=reverse)

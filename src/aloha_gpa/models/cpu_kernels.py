@@ -46,6 +46,23 @@ SOURCE = r"""
 
 #define MAX_STATE 4096  /* headdim * d_state */
 
+/* One token of one head's SSD recurrence: the state s (N, P) decays by exp(d a) and takes
+   d x B; out = s C + d_skip x. */
+static inline void ssd_step(float *restrict s, const float *restrict x, const float *b,
+                            const float *c, float d, float a, float d_skip, long P, long N,
+                            float *restrict out) {
+    float decay = expf(d * a);
+    for (long p = 0; p < P; p++) out[p] = d_skip * x[p];
+    for (long n = 0; n < N; n++) {
+        float drive = d * b[n], read = c[n];
+        float *restrict sn = s + n * P;
+        for (long p = 0; p < P; p++) {
+            sn[p] = decay * sn[p] + drive * x[p];
+            out[p] += read * sn[p];
+        }
+    }
+}
+
 /* One direction of the SSD recurrence for heads [h_begin, h_end) of every batch row.
    x[b, t, h * P + p], dt[b, t, h] (softplus applied), B, C[b, t, g * N + n] (rows strided),
    y[b, t, h * P + p] (contiguous), state[b, h, p, n] (the final state, contiguous). */
@@ -70,16 +87,7 @@ void ssd_scan(const float *x, long x_b, long x_t, const float *dt, long dt_b, lo
                 const float *bt = B + b * b_b + t * b_t + g * N;
                 const float *ct = C + b * c_b + t * c_t + g * N;
                 float d = dt[b * dt_b + t * dt_t + h];
-                float decay = expf(d * a_h);
-                for (long p = 0; p < P; p++) out[p] = d_h * xt[p];
-                for (long n = 0; n < N; n++) {
-                    float drive = d * bt[n], read = ct[n];
-                    float *restrict sn = s + n * P;
-                    for (long p = 0; p < P; p++) {
-                        sn[p] = decay * sn[p] + drive * xt[p];
-                        out[p] += read * sn[p];
-                    }
-                }
+                ssd_step(s, xt, bt, ct, d, a_h, d_h, P, N, out);
                 memcpy(y + b * y_b + t * y_t + h * P, out, sizeof(float) * (size_t)P);
             }
             float *final = state + (b * H + h) * P * N;
@@ -193,16 +201,7 @@ void mamba2_scans(const float *xbc, long x_b, long x_t, const float *dt, const f
                     conv_silu(rows, x_t, L, t, dir, h * P, P, tp, bs, width, conv_dim, x);
                     const float *bt = work + t * bc + g * N, *ct = work + t * bc + G * N + g * N;
                     float d = dt[((dir * batch + b) * L + t) * H + h];
-                    float decay = expf(d * a_h);
-                    for (long p = 0; p < P; p++) out[p] = d_h * x[p];
-                    for (long n = 0; n < N; n++) {
-                        float drive = d * bt[n], read = ct[n];
-                        float *restrict sn = s + n * P;
-                        for (long p = 0; p < P; p++) {
-                            sn[p] = decay * sn[p] + drive * x[p];
-                            out[p] += read * sn[p];
-                        }
-                    }
+                    ssd_step(s, x, bt, ct, d, a_h, d_h, P, N, out);
                     float *restrict yt = y + b * y_b + t * y_t + h * P;
                     if (dir == 0)
                         for (long p = 0; p < P; p++) yt[p] = scale * out[p];
