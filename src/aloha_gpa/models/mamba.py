@@ -402,9 +402,56 @@ class Mamba(nn.Module):
             x, dt, A, B, C, D, z, bias, True, reverse=reverse, block=self.block
         )
 
+    def _suffixes(self) -> tuple[str, ...]:
+        return ("", "_b") if self.bidirectional else ("",)
+
+    def _kernel_parameters(self) -> tuple[torch.Tensor, ...]:
+        """Both directions' conv taps (dirs, width, d_inner), conv biases, A transposed (dirs,
+        d_state, d_inner), D and dt biases (dirs, d_inner), stacked in float32 for the C kernels,
+        built again only when a parameter changes."""
+        convs = [getattr(self, f"conv1d{suffix}") for suffix in self._suffixes()]
+        A_logs = [self.A_log, self.A_b_log] if self.bidirectional else [self.A_log]
+        D = [getattr(self, f"D{suffix}") for suffix in self._suffixes()]
+        dt_bias = [getattr(self, f"dt_proj{suffix}").bias for suffix in self._suffixes()]
+        parameters = [*(conv.weight for conv in convs), *(conv.bias for conv in convs), *A_logs, *D, *dt_bias]
+        return cpu_kernels.packed(
+            self,
+            parameters,
+            lambda: (
+                torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
+                torch.stack([conv.bias for conv in convs]),
+                -torch.exp(torch.stack(A_logs)).mT,
+                torch.stack(D),
+                torch.stack(dt_bias),
+            ),
+        )
+
+    def _uses_fused_scans(self, x: torch.Tensor) -> bool:
+        """Inference in float32 or bfloat16 on the CPU where the C kernels are available and fit."""
+        kernel_inputs = x.device.type == "cpu" and x.dtype in (torch.float32, torch.bfloat16)
+        if torch.is_grad_enabled() or not kernel_inputs:
+            return False
+        return cpu_kernels.mamba1_fits(self.d_inner, self.d_state) and cpu_kernels.available()
+
+    @torch.compiler.disable  # the C kernels: compiled inference calls them eagerly
+    def _fused_scans(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Both directions in two C kernels around the x / dt projections (inference on the CPU):
+        convs + SiLU, then scans with the softplus, D skip, direction mean and gate (b, L, d_inner)."""
+        taps, bias, A_t, D, dt_bias = self._kernel_parameters()
+        convolved = cpu_kernels.mamba1_conv(x, taps, bias)
+        deltas, bcs = [], []
+        for index, suffix in enumerate(self._suffixes()):
+            projected = getattr(self, f"x_proj{suffix}")(convolved[index])
+            deltas.append(F.linear(projected[..., : self.dt_rank], getattr(self, f"dt_proj{suffix}").weight))
+            bcs.append(projected)
+        bc = torch.stack(bcs)
+        return cpu_kernels.mamba1_scans(convolved, torch.stack(deltas), dt_bias, A_t, bc, self.dt_rank, D, z)
+
     def forward(self, hidden_states: torch.Tensor) -> torch.Tensor:
         """(batch, L, d_model) -> (batch, L, d_model)."""
         x, z = self.in_proj(hidden_states).chunk(2, dim=-1)
+        if self._uses_fused_scans(x):
+            return self.out_proj(self._fused_scans(x, z).to(hidden_states.dtype))
         y = self._direction(x, z, "", reverse=False)
         if self.bidirectional:
             y = (y + self._direction(x, z, "_b", reverse=True).to(y.dtype)) / 2

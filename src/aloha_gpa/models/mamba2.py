@@ -366,27 +366,49 @@ class Mamba2(nn.Module):
         y, _ = ssd_chunked(x, dt, A, B, C, self.chunk_size, D=getattr(self, f"D{suffix}"), reverse=reverse)
         return rearrange(y, "b l h p -> b l (h p)")
 
+    def _kernel_parameters(self) -> tuple[torch.Tensor, ...]:
+        """Both directions' conv taps (dirs, width, conv_dim), conv biases, A, D and dt biases
+        (dirs, 1, 1, h), stacked in float32 as the C kernel takes them: built once and again only
+        when one of the parameters changes (an optimizer step, a loaded state dict, a move)."""
+        suffixes = ("", "_b") if self.bidirectional else ("",)
+        convs = [getattr(self, f"conv1d{suffix}") for suffix in suffixes]
+        A_logs = [self.A_log, self.A_b_log] if self.bidirectional else [self.A_log]
+        D, dt_bias = ([getattr(self, f"{name}{suffix}") for suffix in suffixes] for name in ("D", "dt_bias"))
+        parameters = [*(conv.weight for conv in convs), *(conv.bias for conv in convs), *A_logs, *D, *dt_bias]
+        return cpu_kernels.packed(
+            self,
+            parameters,
+            lambda: (
+                torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
+                torch.stack([conv.bias for conv in convs]),
+                -torch.exp(torch.stack(A_logs)),
+                torch.stack(D),
+                rearrange(torch.stack(dt_bias), "r h -> r 1 1 h"),
+            ),
+        )
+
     @torch.compiler.disable  # the C kernel: compiled inference calls it eagerly
     def _fused_scans(self, xbc: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
         """Both directions' convs, scans and skips in one C kernel (inference on the CPU): the
         directions' mean y (b, L, d_inner)."""
-        suffixes = ("", "_b") if self.bidirectional else ("",)
-        convs = [getattr(self, f"conv1d{suffix}") for suffix in suffixes]
+        taps, bias, A, D, dt_bias = self._kernel_parameters()
         return cpu_kernels.mamba2_scans(
             xbc.float(),
-            torch.stack([F.softplus(dt.float() + getattr(self, f"dt_bias{s}").float()) for s in suffixes]),
-            torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
-            torch.stack([conv.bias for conv in convs]),
-            -torch.exp(torch.stack([self.A_log, self.A_b_log] if self.bidirectional else [self.A_log])),
-            torch.stack([getattr(self, f"D{suffix}") for suffix in suffixes]),
+            F.softplus(dt.float() + dt_bias),
+            taps,
+            bias,
+            A,
+            D,
             heads=self.nheads,
             groups=self.ngroups,
             d_state=self.d_state,
         )
 
     def _uses_fused_scans(self, xbc: torch.Tensor) -> bool:
-        """Inference on the CPU where the C kernels are available (and the sizes fit them)."""
-        if torch.is_grad_enabled() or xbc.device.type != "cpu":
+        """Inference in float32 or bfloat16 on the CPU where the C kernels are available (and the
+        sizes fit them)."""
+        kernel_inputs = xbc.device.type == "cpu" and xbc.dtype in (torch.float32, torch.bfloat16)
+        if torch.is_grad_enabled() or not kernel_inputs:
             return False
         return cpu_kernels.ssd_fits(self.headdim, self.d_state) and cpu_kernels.available()
 
@@ -395,8 +417,12 @@ class Mamba2(nn.Module):
         z, xbc, dt = torch.split(self.in_proj(hidden_states), [self.d_inner, self.conv_dim, self.nheads], -1)
         if self._uses_fused_scans(xbc):
             y, norm = self._fused_scans(xbc, dt), self.norm
-            y = cpu_kernels.gated_rms_norm(y, z, norm.weight, norm.eps, norm.group_size)
-            return self.out_proj(y.to(hidden_states.dtype))
+            if not cpu_kernels.norm_fits(norm.group_size, self.d_inner):
+                return self.out_proj(norm(y, z).to(hidden_states.dtype))
+            autocast = torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
+            out_dtype = torch.bfloat16 if autocast else hidden_states.dtype  # what out_proj runs in
+            y = cpu_kernels.gated_rms_norm(y, z, norm.weight, norm.eps, norm.group_size, out_dtype)
+            return self.out_proj(y)
         y = self._direction(xbc, dt, "", reverse=False)
         if self.bidirectional:
             y = (y + self._direction(xbc, dt, "_b", reverse=True)) / 2
