@@ -1,24 +1,30 @@
-"""C kernels of the Mamba-1 and Mamba-2 scans (and Mamba-2's gated norm) at inference, compiled on
-first use where a C compiler is.
+"""C kernels of the Mamba-1 and Mamba-2 mixers at inference, compiled on first use where a C
+compiler is.
 
 Without autograd a scan needs neither blocks of saved states nor chunks: the state is decayed and
-driven token by token and read out at once. The Mamba-2 (SSD) kernel keeps a (headdim, d_state)
-state per head, ``h_t = exp(dt_t A) h_{t-1} + dt_t x_t B_t``, ``y_t = h_t C_t + D x_t``; the
-Mamba-1 kernel a (d_state, d_inner) state with a decay per channel and state entry,
-``h_t = exp(delta_t A) h_{t-1} + delta_t u_t B_t``, ``y_t = C_t h_t``, with an exp written so the
-channel loop vectorises; for ``Mamba2`` also one kernel for both directions' convs, SiLU, scans
-and skips, and one for its gated RMSNorm. Each is one pass over the sequence, where the PyTorch
-scans run tens of small kernels and passes over memory per block or chunk. They read strided rows
-(slices of the projections, no copies), scan forwards or backwards (the second direction of a
-bidirectional mixer, no flips), and split heads, channels or tokens over
-``torch.get_num_threads()`` Python threads (``ctypes`` releases the GIL). Results equal the
-float64 references to ~1e-7 relative (tested).
+driven token by token and read out at once. The Mamba-2 (SSD) kernels keep a (headdim, d_state)
+state per head, ``h_t = exp(dt_t A) h_{t-1} + dt_t x_t B_t``, ``y_t = h_t C_t + D x_t``, in
+registers for each block of 16 channels x 16 state entries where the sizes divide by 16; the
+Mamba-1 kernels a (d_state, 16) state per block of 16 channels with a decay per channel and state
+entry, ``h_t = exp(delta_t A) h_{t-1} + delta_t u_t B_t``, ``y_t = C_t h_t``. ``mamba2_scans``
+does both directions' convs, SiLU, scans and skips of a ``Mamba2`` call and ``gated_rms_norm`` its
+norm; ``mamba1_conv`` and ``mamba1_scans`` do a ``Mamba`` call's convs + SiLU and its softplus,
+scans, skips, direction mean and gate, around the x / dt projections. Each is one pass over the
+sequence, where the PyTorch paths run tens of small kernels and passes over memory. They read
+strided rows (slices of the projections, no copies; float32 or bfloat16 where noted), scan
+forwards or backwards (the second direction of a bidirectional mixer, no flips), and split heads,
+channels or tokens into ``torch.get_num_threads()`` ranges run by OpenMP: the library links the
+``libgomp`` soname, which the dynamic loader resolves to the runtime PyTorch already loaded, so
+its threads are PyTorch's, awake between ops (Python threads cost more to wake than a kernel call
+at 300 tokens takes). exp, log, SiLU and softplus are vector code (Cephes polynomials). Results
+equal the float64 references to ~1e-7 relative (tested).
 
-They are built with the system's C compiler (``$CC`` or ``cc``; ``-O3``, clones for AVX-512,
-AVX2 and plain x86-64 picked at load time on x86-64 Linux) into ``$XDG_CACHE_HOME/aloha_gpa``
-(default ``~/.cache/aloha_gpa``), once per source and compiler. Where that fails, or with
-``ALOHA_GPA_CPU_KERNELS=0``, :func:`available` is false and the callers run PyTorch; training
-(autograd) always runs PyTorch: no gradients are computed here.
+They are built with the system's C compiler (``$CC`` or ``cc``; ``-O3``, FMA contraction,
+``-fopenmp`` where it works, clones for AVX-512, AVX2 and plain x86-64 picked at load time on
+x86-64 Linux) into ``$XDG_CACHE_HOME/aloha_gpa`` (default ``~/.cache/aloha_gpa``), once per source,
+compiler and flags. Where that fails, or with ``ALOHA_GPA_CPU_KERNELS=0``, :func:`available` is
+false and the callers run PyTorch; training (autograd) always runs PyTorch: no gradients are
+computed here.
 """
 
 from __future__ import annotations
@@ -618,6 +624,11 @@ def _library() -> ctypes.CDLL | None:
         message = f"the C scan kernels did not build, PyTorch runs the scans ({detail.strip()[:200]})"
         warnings.warn(message, stacklevel=2)
         return None
+    return _declare(library)
+
+
+def _declare(library: ctypes.CDLL) -> ctypes.CDLL:
+    """``library`` with the kernels' argument and return types declared."""
     pointer, integer, flag = ctypes.c_void_p, ctypes.c_long, ctypes.c_int
     rows = [pointer, integer, integer]  # a tensor's data and its batch and token strides
     integers = [integer] * 6
@@ -633,30 +644,12 @@ def _library() -> ctypes.CDLL | None:
         pointer, pointer, integer, integer, flag, pointer, ctypes.c_float, pointer, flag, *integers[:4],
         *parallel,
     ]  # fmt: skip
-    library.mamba1_conv.argtypes = [
-        pointer,
-        integer,
-        integer,
-        flag,
-        pointer,
-        pointer,
-        pointer,
-        *integers[:4],
-        flag,
-        flag,
-    ]
+    library.mamba1_conv.argtypes = [*rows, flag, pointer, pointer, pointer, *integers[:4], flag, flag]
     library.mamba1_scans.argtypes = [
         *[pointer] * 5, integer, integer, integer, pointer, pointer, integer, integer, flag, pointer,
         *integers[:4], flag, flag,
     ]  # fmt: skip
-    for name in (
-        "ssd_scan",
-        "selective_scan",
-        "mamba2_scans",
-        "gated_rms_norm",
-        "mamba1_conv",
-        "mamba1_scans",
-    ):
+    for name in KERNELS:
         getattr(library, name).restype = None
     return library
 
