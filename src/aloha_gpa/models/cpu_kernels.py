@@ -480,6 +480,13 @@ static void mamba1_scans_range(const float *u, const float *delta, const float *
                 for (int n = 0; n < LANES; n++) s[n] = (vec16){0};
                 for (long step = 0; step < L; step++) {
                     long t = dir ? L - 1 - step : step, row = (row0 + t) * d + c;
+                    long ahead = dir ? t - PREFETCH : t + PREFETCH;
+                    if (ahead >= 0 && ahead < L) {  /* rows d apart: out of the prefetchers' reach */
+                        long next = (row0 + ahead) * d + c;
+                        __builtin_prefetch(delta + next);
+                        __builtin_prefetch(u + next);
+                        __builtin_prefetch(y + (b * L + ahead) * d + c);
+                    }
                     vec16 dl = softplus16(load16(delta + row) + bias), uu = load16(u + row), du = dl * uu;
                     const float *bt = bc + (row0 + t) * bc_width + b_col, *ct = bt - b_col + c_col;
                     vec16 acc[4] = {(vec16){0}, (vec16){0}, (vec16){0}, (vec16){0}};
