@@ -322,10 +322,16 @@ def test_the_mixer_under_bf16_autocast_stays_close_to_float32():
 @needs_kernel
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs Linux's /proc")
 def test_the_kernels_share_the_openmp_runtime_torch_loaded():
+    """Where PyTorch's OpenMP runtime has the plain soname (libgomp.so.1, as in its PyPI wheels
+    here), the kernels' library binds to it instead of loading a second one."""
     assert cpu_kernels.available()
-    mapped = Path("/proc/self/maps").read_text().splitlines()
-    runtimes = {line.split()[-1] for line in mapped if "libgomp" in line}
-    assert len(runtimes) <= 1, f"two OpenMP runtimes loaded: {sorted(runtimes)}"
+    mapped = {line.split()[-1] for line in Path("/proc/self/maps").read_text().splitlines() if "/" in line}
+    openmp = {path for path in mapped if Path(path).name.startswith(("libgomp", "libiomp"))}
+    torch_lib = Path(torch.__file__).resolve().parent
+    torchs = {path for path in openmp if Path(path).resolve().is_relative_to(torch_lib)}
+    if {Path(path).name for path in torchs} != {"libgomp.so.1"}:
+        pytest.skip(f"PyTorch's OpenMP runtime here is not a plain libgomp.so.1: {sorted(openmp)}")
+    assert openmp == torchs, f"a second OpenMP runtime is loaded: {sorted(openmp - torchs)}"
 
 
 def test_a_float64_mixer_keeps_float64_and_the_pytorch_scans(monkeypatch):
