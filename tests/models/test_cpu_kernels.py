@@ -46,6 +46,27 @@ def count_calls(monkeypatch, name):
     return calls
 
 
+def assert_the_kernel_path_matches_pytorch(mixer, tokens, kernel, monkeypatch):
+    """Inference through ``cpu_kernels.<kernel>`` equals the PyTorch path (1e-5), is bit-equal with
+    its ranges over three threads, and training (autograd) never calls it."""
+    calls = count_calls(monkeypatch, kernel)
+    threads = torch.get_num_threads()
+    with torch.no_grad():
+        with_kernel = mixer(tokens)
+        torch.set_num_threads(3)  # the heads or channels split over three threads
+        try:
+            split = mixer(tokens)
+        finally:
+            torch.set_num_threads(threads)
+        monkeypatch.setattr(cpu_kernels, "available", lambda: False)
+        without = mixer(tokens)
+    assert calls == [1, 1]
+    torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(split, with_kernel, atol=0, rtol=0)
+    mixer(tokens).sum().backward()  # training: autograd through PyTorch, never the kernel
+    assert calls == [1, 1] and mixer.in_proj.weight.grad is not None
+
+
 def assert_relative(actual, expected, tolerance=1e-4):
     error = (actual.double() - expected).abs().max() / expected.abs().max()
     assert error <= tolerance, f"relative error {error:.2e}"
@@ -127,25 +148,9 @@ def test_without_the_kernel_the_pytorch_path_gives_the_same(reverse, monkeypatch
 def test_the_mixer_gives_the_same_with_and_without_the_kernel(
     bidirectional, length, groups, headdim, d_state, monkeypatch
 ):
-    calls = count_calls(monkeypatch, "mamba2_scans")
     torch.manual_seed(0)
     mixer = Mamba2(64, d_state=d_state, headdim=headdim, ngroups=groups, bidirectional=bidirectional).eval()
-    tokens = torch.randn(2, length, 64)
-    threads = torch.get_num_threads()
-    with torch.no_grad():
-        with_kernel = mixer(tokens)
-        torch.set_num_threads(3)  # the heads split over three threads
-        try:
-            split = mixer(tokens)
-        finally:
-            torch.set_num_threads(threads)
-        monkeypatch.setattr(cpu_kernels, "available", lambda: False)
-        without = mixer(tokens)
-    assert calls == [1, 1]
-    torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
-    torch.testing.assert_close(split, with_kernel, atol=0, rtol=0)
-    mixer(tokens).sum().backward()  # training: autograd through PyTorch, never the kernel
-    assert calls == [1, 1] and mixer.in_proj.weight.grad is not None
+    assert_the_kernel_path_matches_pytorch(mixer, torch.randn(2, length, 64), "mamba2_scans", monkeypatch)
 
 
 def test_a_compiler_that_fails_warns_once_and_leaves_pytorch(monkeypatch, tmp_path):
@@ -207,25 +212,9 @@ def test_the_mamba1_kernel_splits_channels_over_threads_and_survives_strong_deca
 def test_the_mamba1_mixer_gives_the_same_with_and_without_the_kernel(
     bidirectional, length, d_state, monkeypatch
 ):
-    calls = count_calls(monkeypatch, "mamba1_scans")
     torch.manual_seed(0)
     mixer = Mamba(32, d_state=d_state, bidirectional=bidirectional).eval()
-    tokens = torch.randn(2, length, 32)
-    threads = torch.get_num_threads()
-    with torch.no_grad():
-        with_kernel = mixer(tokens)
-        torch.set_num_threads(3)  # the channels split over three threads
-        try:
-            split = mixer(tokens)
-        finally:
-            torch.set_num_threads(threads)
-        monkeypatch.setattr(cpu_kernels, "available", lambda: False)
-        without = mixer(tokens)
-    assert calls == [1, 1]
-    torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
-    torch.testing.assert_close(split, with_kernel, atol=0, rtol=0)
-    mixer(tokens).sum().backward()  # training: autograd through PyTorch, never the kernel
-    assert calls == [1, 1] and mixer.in_proj.weight.grad is not None
+    assert_the_kernel_path_matches_pytorch(mixer, torch.randn(2, length, 32), "mamba1_scans", monkeypatch)
 
 
 @needs_kernel

@@ -42,6 +42,7 @@ from importlib import resources
 from pathlib import Path
 
 import torch
+from einops import rearrange
 
 from aloha_gpa.models.bf16_weights import tensor_stamp
 
@@ -382,13 +383,29 @@ def mamba1_scans(
     return y
 
 
-def packed(owner: object, parameters: list[torch.Tensor], build) -> tuple[torch.Tensor, ...]:
-    """``build()`` (the kernels' float32 stacks of ``owner``'s parameters), kept on ``owner`` and
-    built again only when one of ``parameters`` changes (an optimizer step, a loaded state dict,
-    a move: :func:`~aloha_gpa.models.bf16_weights.tensor_stamp`)."""
-    stamp = tensor_stamp(parameters)
+def direction_parameters(
+    owner: object,
+    convs: list[torch.nn.Conv1d],
+    A_logs: list[torch.Tensor],
+    D: list[torch.Tensor],
+    dt_bias: list[torch.Tensor],
+    A_pattern: str = "r ... -> r ...",
+) -> tuple[torch.Tensor, ...]:
+    """A mixer's per-direction parameters stacked in float32 as the kernels take them: conv taps
+    (directions, width, channels), conv biases (directions, channels), A = -exp(A_log) (directions,
+    ...; laid out by the einops ``A_pattern``), D and dt biases (directions, ...). Kept on
+    ``owner`` and built again only when one of them changes (an optimizer step, a loaded state
+    dict, a move: :func:`~aloha_gpa.models.bf16_weights.tensor_stamp`)."""
+    stamp = tensor_stamp([*(c.weight for c in convs), *(c.bias for c in convs), *A_logs, *D, *dt_bias])
     if getattr(owner, "_kernel_stamp", None) != stamp:
         with torch.no_grad():
-            owner._kernel_pack = tuple(t.float().contiguous() for t in build())
+            stacks = (
+                torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
+                torch.stack([conv.bias for conv in convs]),
+                rearrange(-torch.exp(torch.stack(A_logs)), A_pattern),
+                torch.stack(D),
+                torch.stack(dt_bias),
+            )
+            owner._kernel_pack = tuple(t.float().contiguous() for t in stacks)
         owner._kernel_stamp = stamp
     return owner._kernel_pack

@@ -406,24 +406,15 @@ class Mamba(nn.Module):
         return ("", "_b") if self.bidirectional else ("",)
 
     def _kernel_parameters(self) -> tuple[torch.Tensor, ...]:
-        """Both directions' conv taps (dirs, width, d_inner), conv biases, A transposed (dirs,
-        d_state, d_inner), D and dt biases (dirs, d_inner), stacked in float32 for the C kernels,
-        built again only when a parameter changes."""
-        convs = [getattr(self, f"conv1d{suffix}") for suffix in self._suffixes()]
-        A_logs = [self.A_log, self.A_b_log] if self.bidirectional else [self.A_log]
-        D = [getattr(self, f"D{suffix}") for suffix in self._suffixes()]
-        dt_bias = [getattr(self, f"dt_proj{suffix}").bias for suffix in self._suffixes()]
-        parameters = [*(conv.weight for conv in convs), *(conv.bias for conv in convs), *A_logs, *D, *dt_bias]
-        return cpu_kernels.packed(
+        """Both directions' conv taps, conv biases, A transposed (dirs, d_state, d_inner), D and dt
+        biases, stacked for the C kernels (:func:`cpu_kernels.direction_parameters`)."""
+        return cpu_kernels.direction_parameters(
             self,
-            parameters,
-            lambda: (
-                torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
-                torch.stack([conv.bias for conv in convs]),
-                -torch.exp(torch.stack(A_logs)).mT,
-                torch.stack(D),
-                torch.stack(dt_bias),
-            ),
+            [getattr(self, f"conv1d{suffix}") for suffix in self._suffixes()],
+            [self.A_log, self.A_b_log] if self.bidirectional else [self.A_log],
+            [getattr(self, f"D{suffix}") for suffix in self._suffixes()],
+            [getattr(self, f"dt_proj{suffix}").bias for suffix in self._suffixes()],
+            A_pattern="r d n -> r n d",
         )
 
     def _uses_fused_scans(self, x: torch.Tensor) -> bool:

@@ -367,24 +367,15 @@ class Mamba2(nn.Module):
         return rearrange(y, "b l h p -> b l (h p)")
 
     def _kernel_parameters(self) -> tuple[torch.Tensor, ...]:
-        """Both directions' conv taps (dirs, width, conv_dim), conv biases, A, D and dt biases
-        (dirs, 1, 1, h), stacked in float32 as the C kernel takes them: built once and again only
-        when one of the parameters changes (an optimizer step, a loaded state dict, a move)."""
+        """Both directions' conv taps, conv biases, A, D and dt biases (dirs, h), stacked for the C
+        kernel (:func:`cpu_kernels.direction_parameters`)."""
         suffixes = ("", "_b") if self.bidirectional else ("",)
-        convs = [getattr(self, f"conv1d{suffix}") for suffix in suffixes]
-        A_logs = [self.A_log, self.A_b_log] if self.bidirectional else [self.A_log]
-        D, dt_bias = ([getattr(self, f"{name}{suffix}") for suffix in suffixes] for name in ("D", "dt_bias"))
-        parameters = [*(conv.weight for conv in convs), *(conv.bias for conv in convs), *A_logs, *D, *dt_bias]
-        return cpu_kernels.packed(
+        return cpu_kernels.direction_parameters(
             self,
-            parameters,
-            lambda: (
-                torch.stack([rearrange(conv.weight, "c 1 w -> w c") for conv in convs]),
-                torch.stack([conv.bias for conv in convs]),
-                -torch.exp(torch.stack(A_logs)),
-                torch.stack(D),
-                rearrange(torch.stack(dt_bias), "r h -> r 1 1 h"),
-            ),
+            [getattr(self, f"conv1d{suffix}") for suffix in suffixes],
+            [self.A_log, self.A_b_log] if self.bidirectional else [self.A_log],
+            [getattr(self, f"D{suffix}") for suffix in suffixes],
+            [getattr(self, f"dt_bias{suffix}") for suffix in suffixes],
         )
 
     @torch.compiler.disable  # the C kernel: compiled inference calls it eagerly
@@ -394,7 +385,7 @@ class Mamba2(nn.Module):
         taps, bias, A, D, dt_bias = self._kernel_parameters()
         return cpu_kernels.mamba2_scans(
             xbc.float(),
-            F.softplus(dt.float() + dt_bias),
+            F.softplus(dt.float() + dt_bias[:, None, None]),  # (dirs, b, L, h)
             taps,
             bias,
             A,
