@@ -7,6 +7,9 @@ ACT's temporal ensembling, evaluates learning-curve checkpoints, and writes
 ``benchmarks/results/aloha_table.json`` (``rows`` and ``learning_curves``) and ``aloha_table.png``.
 Everything resumes: recordings and training runs continue where they stopped, and a finished
 evaluation (one JSON file per checkpoint, inference mode and episode count) is never redone.
+The results file is the table's memory across machines: its rows that the runs under ``--root``
+cannot rebuild are kept (same plan and seeds), so the matrix can be finished cell by cell in
+sessions whose run folders do not survive; each row says when it was measured.
 
     python benchmarks/aloha_table.py --root RUNS [--plan paper|smoke] [--tasks ...] [--rates ...]
         [--policies ...] [--seeds ...] [--preset paper] [--jobs 2] [--stage data|...|table]
@@ -28,7 +31,17 @@ from typing import Any
 from aloha_gpa.evaluation import wilson_interval
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
-from common import RESULTS_DIR, in_parallel, machine, require_trained, run_command, trained_step
+from common import (
+    RESULTS_DIR,
+    earlier_results,
+    in_parallel,
+    machine,
+    merge_rows,
+    require_trained,
+    run_command,
+    today,
+    trained_step,
+)
 
 EVAL_SEED = 1000
 """Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
@@ -345,25 +358,61 @@ def row(layout: Layout, job: EvalJob, fps: dict[str, float]) -> dict[str, Any]:
         "train_minutes": max(r.get("time_s", 0.0) for r in metrics) / 60,
         "eval_minutes": info.get("minutes"),
         "paper_size_bf16_fps": fps.get(cell.policy),
+        "measured": today(),
         **rates(info["summary"]),
     }
 
 
-def table(plan: Plan, layout: Layout, cells: list[Cell]) -> dict[str, Any]:
-    """Every finished evaluation as rows (best / last checkpoints) and learning curves."""
+def row_key(row: dict[str, Any]) -> tuple:
+    """What a row measured: the cell, the checkpoint, the inference mode, the episode count."""
+    fields = ("policy", "task", "control_hz", "train_seed", "preset", "checkpoint", "inference", "episodes")
+    return (*(row[name] for name in fields), tuple(row["image_size"]))
+
+
+def table(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> dict[str, Any]:
+    """Every finished evaluation as rows (best / last checkpoints) and learning curves.
+
+    Rows in the results file already at ``results`` (same plan and evaluation seeds) that the runs
+    under ``layout`` cannot rebuild are kept, so cells finished on another machine or in a lost
+    run folder stay in the table; a cell evaluated here replaces its earlier row.
+    """
     fps = paper_fps()
     rows, curves = [], []
     for job in eval_jobs(plan, cells):
         if not layout.evaluation(job.cell, job.checkpoint, job.inference, job.episodes).is_file():
             continue
         (curves if job.checkpoint.startswith("step_") else rows).append(row(layout, job, fps))
+    identity = {"plan": plan.name, "eval_seed": EVAL_SEED}
+    earlier = earlier_results(results, identity) or {}
+    order = {row_key(r): i for i, r in enumerate(plan_rows(plan))}
+
+    def in_plan_order(merged: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return sorted(merged, key=lambda r: order.get(row_key(r), len(order)))
+
     return {
         "machine": machine(),
-        "plan": plan.name,
-        "eval_seed": EVAL_SEED,
-        "rows": rows,
-        "learning_curves": curves,
+        **identity,
+        "rows": in_plan_order(merge_rows(earlier.get("rows", []), rows, row_key)),
+        "learning_curves": in_plan_order(merge_rows(earlier.get("learning_curves", []), curves, row_key)),
     }
+
+
+def plan_rows(plan: Plan) -> list[dict[str, Any]]:
+    """The identifying fields of every row the plan can produce, in the plan's order."""
+    return [
+        {
+            "policy": job.cell.policy,
+            "task": job.cell.task,
+            "control_hz": job.cell.control_hz,
+            "train_seed": job.cell.seed,
+            "preset": job.cell.preset,
+            "checkpoint": job.checkpoint,
+            "inference": job.inference,
+            "episodes": job.episodes,
+            "image_size": list(input_size(job.cell)),
+        }
+        for job in eval_jobs(plan, list(plan.cells))
+    ]
 
 
 def print_table(payload: dict[str, Any], checkpoint: str = "best") -> None:
@@ -488,10 +537,10 @@ def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, A
         in_parallel(lambda cell, t: train_cell(plan, layout, cell, t), cells, args.jobs)
     if last >= 3:
         in_parallel(lambda job, t: evaluate_job(plan, layout, job, t), eval_jobs(plan, cells), args.jobs)
-    payload = table(plan, layout, cells)
+    name = "aloha_table" if plan.name == "paper" else f"aloha_table_{plan.name}"
+    payload = table(plan, layout, cells, args.results / f"{name}.json")
     if last >= 4:
         args.results.mkdir(parents=True, exist_ok=True)
-        name = "aloha_table" if plan.name == "paper" else f"aloha_table_{plan.name}"
         write_json(args.results / f"{name}.json", payload)
         if payload["rows"]:
             plot(payload, args.results / f"{name}.png")

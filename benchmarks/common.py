@@ -7,8 +7,11 @@ import os
 import platform
 import subprocess
 import sys
+import time
+from collections.abc import Callable, Hashable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from aloha_gpa.files import write_json
 
@@ -32,6 +35,38 @@ def write_result(name: str, payload: dict) -> Path:
     """Write ``payload`` to ``benchmarks/results/<name>.json`` atomically."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     return write_json(RESULTS_DIR / f"{name}.json", payload)
+
+
+def today() -> str:
+    """The UTC date, stamped on each result row a table builds from its own runs."""
+    return time.strftime("%Y-%m-%d", time.gmtime())
+
+
+def earlier_results(path: Path, identity: dict[str, Any]) -> dict[str, Any] | None:
+    """The payload already at ``path`` when it measured the same experiment (every entry of
+    ``identity`` equal), else ``None``.
+
+    Long comparisons span sessions whose run folders may not survive (a new machine starts
+    empty); the committed results file is what persists, so a table keeps the finished rows it
+    cannot rebuild from the runs at hand instead of dropping them.
+    """
+    if not path.is_file():
+        return None
+    try:
+        payload = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: not valid JSON ({error}); remove it or restore it from git") from None
+    if any(payload.get(key) != value for key, value in identity.items()):
+        return None
+    return payload
+
+
+def merge_rows(
+    earlier: list[dict[str, Any]], rebuilt: list[dict[str, Any]], key: Callable[[dict[str, Any]], Hashable]
+) -> list[dict[str, Any]]:
+    """``rebuilt`` rows, then the ``earlier`` rows whose ``key`` none of them has (earlier order)."""
+    fresh = {key(row) for row in rebuilt}
+    return [*rebuilt, *(row for row in earlier if key(row) not in fresh)]
 
 
 def run_command(argv: list[str], threads: int, log: Path) -> None:

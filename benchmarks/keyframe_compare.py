@@ -7,7 +7,10 @@ run's last checkpoint (RVT evaluates the final model) on ``--episodes`` per task
 keyframe prediction of each, and writes
 ``benchmarks/results/keyframe_compare.json`` and ``keyframe_compare.png`` (success per task with
 95% intervals, the training curves, the latency). Everything resumes: recordings and training
-runs continue where they stopped, and a finished evaluation is never redone.
+runs continue where they stopped, and a finished evaluation is never redone. A policy with no
+run under ``--root`` keeps its row of the results file already there (same preset, sizes, demos,
+episodes and seeds), so the comparison can be finished policy by policy on machines whose run
+folders do not survive; each row says when it was measured.
 
     python benchmarks/keyframe_compare.py --root RUNS [--demos 20] [--episodes 50]
         [--policies rvt2 c2f_ram ...] [--preset cpu] [--steps N] [--jobs 2] [--stage data|...|table]
@@ -24,8 +27,18 @@ from typing import Any
 from aloha_gpa.envs import SUITES
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 from aloha_gpa.files import write_json
+from aloha_gpa.precision import native_bf16
 from aloha_gpa.training.config import preset_keyframe_model
-from common import RESULTS_DIR, in_parallel, machine, require_trained, run_command, trained_step
+from common import (
+    RESULTS_DIR,
+    earlier_results,
+    in_parallel,
+    machine,
+    require_trained,
+    run_command,
+    today,
+    trained_step,
+)
 
 TASKS = SUITES["panda"].tasks
 POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
@@ -113,34 +126,50 @@ def read_curve(run: Path) -> dict[str, list]:
 
 
 def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str, Any]:
-    """Per policy: the per-task rates and their mean, the curve, the step time, the latency."""
-    rows = {}
-    for policy in args.policies:
-        run = root / "runs" / policy
-        if not (run / "config.json").is_file():
-            continue
-        config = json.loads((run / "config.json").read_text())["train"]
-        curve = read_curve(run)
-        steps = trained_step(run)
-        info = evaluation_folder(root, policy, args.episodes) / "eval_info.json"
-        summary = json.loads(info.read_text())["summary"] if info.is_file() else None
-        rows[policy] = {
-            "steps": steps,
-            "batch_size": config["batch_size"],
-            "seconds_per_step": curve["seconds"] / steps if curve["seconds"] and steps else None,
-            "curve": curve,
-            "evaluation": summary,
-        }
-    return {
-        "machine": machine(),
+    """Per policy: the per-task rates and their mean, the curve, the step time, the latency.
+
+    A policy without a run under ``root`` keeps its row from the results file already there when
+    that file measured the same experiment (preset, sizes, demos, episodes, seeds); so do the
+    detector's validation and the latency rows when ``root`` has none.
+    """
+    identity = {
         "preset": args.preset,
         "sizes": preset_keyframe_model(args.preset),
         "demos_per_task": args.demos,
         "episodes_per_task": args.episodes,
         "first_seed": EVAL_SEED,
+    }
+    earlier = earlier_results(args.results / "keyframe_compare.json", identity) or {}
+    kept = earlier.get("policies", {})
+    rows = {}
+    for policy in POLICIES:
+        run = root / "runs" / policy
+        if policy in args.policies and (run / "config.json").is_file():
+            rows[policy] = policy_row(root, run, policy, args.episodes)
+        elif policy in kept:
+            rows[policy] = kept[policy]
+    return {
+        "machine": machine(),
+        **identity,
         "policies": rows,
-        "detector": _detector_validation(root),
-        "latency": latency,
+        "detector": _detector_validation(root) or earlier.get("detector"),
+        "latency": latency or earlier.get("latency", []),
+    }
+
+
+def policy_row(root: Path, run: Path, policy: str, episodes: int) -> dict[str, Any]:
+    """One policy's row from its run folder and (when finished) its evaluation."""
+    config = json.loads((run / "config.json").read_text())["train"]
+    curve = read_curve(run)
+    steps = trained_step(run)
+    info = evaluation_folder(root, policy, episodes) / "eval_info.json"
+    return {
+        "steps": steps,
+        "batch_size": config["batch_size"],
+        "seconds_per_step": curve["seconds"] / steps if curve["seconds"] and steps else None,
+        "curve": curve,
+        "evaluation": json.loads(info.read_text())["summary"] if info.is_file() else None,
+        "measured": today(),
     }
 
 
@@ -240,7 +269,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         evaluate(root, args)
     latency_file = root / "latency.json"
     if "fps" in stages:
-        rows = keyframe_fps_rows(list(args.policies), presets=("cpu", "paper"), iterations=args.iterations)
+        precisions = ("fp32", "bf16") if native_bf16() else ("fp32",)  # emulated bf16: hours
+        rows = keyframe_fps_rows(
+            list(args.policies), presets=("cpu", "paper"), precisions=precisions, iterations=args.iterations
+        )
         latency_file.write_text(json.dumps(rows, indent=2))
     payload = {}
     if "table" in stages:

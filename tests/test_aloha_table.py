@@ -118,3 +118,50 @@ def test_a_run_stopped_early_is_not_taken_for_finished(tmp_path, monkeypatch):
     aloha_table.require_trained(layout.run(cell), 5)  # within its budget: fine
     with pytest.raises(RuntimeError, match=r"of 20 \(stopped early\)"):
         aloha_table.require_trained(layout.run(cell))  # the budget from config.json
+
+
+def earlier_row(policy: str, checkpoint: str, measured: str = "2026-12-01") -> dict:
+    """A row of an earlier results file, as ``aloha_table.row`` writes it (the fields that matter)."""
+    return {
+        "policy": policy,
+        "task": "transfer_cube",
+        "control_hz": 50,
+        "train_seed": 0,
+        "preset": "smoke",
+        "checkpoint": checkpoint,
+        "inference": "queue",
+        "episodes": 1,
+        "image_size": [60, 80],
+        "measured": measured,
+    }
+
+
+def test_rows_of_an_earlier_results_file_are_kept_in_plan_order(tmp_path):
+    """A new machine starts with no run folders: the committed table keeps what it measured."""
+    results = tmp_path / "aloha_table_test.json"
+    rows = [earlier_row("gpa_ram", "last"), earlier_row("act", "best"), earlier_row("elsewhere", "best")]
+    results.write_text(json.dumps({"plan": "test", "eval_seed": aloha_table.EVAL_SEED, "rows": rows}))
+    payload = aloha_table.table(PLAN, aloha_table.Layout(tmp_path / "empty"), list(PLAN.cells), results)
+    assert [(r["policy"], r["checkpoint"]) for r in payload["rows"]] == [
+        ("act", "best"),
+        ("gpa_ram", "last"),
+        ("elsewhere", "best"),  # not in the plan: kept, after the plan's rows
+    ]
+    assert payload["learning_curves"] == []
+
+    other_seeds = {"plan": "test", "eval_seed": aloha_table.EVAL_SEED + 1, "rows": rows}
+    results.write_text(json.dumps(other_seeds))
+    assert aloha_table.table(PLAN, aloha_table.Layout(tmp_path), list(PLAN.cells), results)["rows"] == []
+    results.write_text("{not json")
+    with pytest.raises(ValueError, match=r"aloha_table_test.json: not valid JSON"):
+        aloha_table.table(PLAN, aloha_table.Layout(tmp_path), list(PLAN.cells), results)
+
+
+def test_a_row_rebuilt_from_a_run_replaces_the_earlier_one():
+    earlier = [earlier_row("act", "best"), earlier_row("act", "last")]
+    rebuilt = [earlier_row("act", "last", measured="2026-12-18")]
+    merged = aloha_table.merge_rows(earlier, rebuilt, aloha_table.row_key)
+    assert [(r["checkpoint"], r["measured"]) for r in merged] == [
+        ("last", "2026-12-18"),
+        ("best", "2026-12-01"),
+    ]

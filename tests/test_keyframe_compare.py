@@ -1,6 +1,7 @@
 """``benchmarks/keyframe_compare.py`` evaluates only runs that reached their step budget."""
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -27,3 +28,36 @@ def test_a_run_short_of_its_budget_is_not_evaluated(tmp_path, monkeypatch):
         "--checkpoint",
         str(tmp_path / "runs" / "rvt2" / "checkpoints" / "last"),
     ]
+
+
+def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
+    """Run folders do not survive a new machine; the committed comparison keeps their rows."""
+    results = tmp_path / "results"
+    args = argparse.Namespace(
+        policies=["rvt2", "c_ram"], tasks=["open_drawer"], episodes=2, demos=3, preset="smoke"
+    )
+    args.results = results
+    identity = {
+        "preset": "smoke",
+        "sizes": keyframe_compare.preset_keyframe_model("smoke"),
+        "demos_per_task": 3,
+        "episodes_per_task": 2,
+        "first_seed": keyframe_compare.EVAL_SEED,
+    }
+    earlier = {"rvt2": {"steps": 4, "evaluation": {"average_rate": 0.5}}, "c_ram": {"steps": 1}}
+    results.mkdir()
+    (results / "keyframe_compare.json").write_text(
+        json.dumps({**identity, "policies": earlier, "detector": {"position_error_mm": 9.0}, "latency": [{}]})
+    )
+    run = tmp_path / "root" / "runs" / "c_ram"
+    fake_run(run, 4, 4)
+    (run / "config.json").write_text(json.dumps({"train": {"steps": 4, "batch_size": 2}}))
+    (run / "metrics.jsonl").write_text('{"step": 4, "loss": 1.5, "time_s": 8.0}\n')
+    payload = keyframe_compare.table(tmp_path / "root", args, latency=[])
+    assert payload["policies"]["rvt2"] == earlier["rvt2"]  # no run here: kept as measured
+    fresh = payload["policies"]["c_ram"]  # rebuilt from its run
+    assert fresh["steps"] == 4 and fresh["seconds_per_step"] == 2.0 and fresh["evaluation"] is None
+    assert payload["detector"] == {"position_error_mm": 9.0} and payload["latency"] == [{}]
+
+    args.demos = 20  # another experiment: nothing of the earlier file is kept
+    assert list(keyframe_compare.table(tmp_path / "root", args, latency=[])["policies"]) == ["c_ram"]

@@ -47,8 +47,10 @@ def count_calls(monkeypatch, name):
 
 
 def assert_the_kernel_path_matches_pytorch(mixer, tokens, kernel, monkeypatch):
-    """Inference through ``cpu_kernels.<kernel>`` equals the PyTorch path (1e-5), is bit-equal with
-    its ranges over three threads, and training (autograd) never calls it."""
+    """Inference through ``cpu_kernels.<kernel>`` equals the PyTorch path (1e-5), is the same with
+    its ranges over three threads, and training (autograd) never calls it. (The same up to float
+    rounding, not bit for bit: PyTorch's own matmuls around the kernels block by thread count on
+    some CPUs, an AVX2 EPYC here; the kernels' splits are bit-equal, tested on the kernels.)"""
     calls = count_calls(monkeypatch, kernel)
     threads = torch.get_num_threads()
     with torch.no_grad():
@@ -62,7 +64,7 @@ def assert_the_kernel_path_matches_pytorch(mixer, tokens, kernel, monkeypatch):
         without = mixer(tokens)
     assert calls == [1, 1]
     torch.testing.assert_close(with_kernel, without, atol=1e-5, rtol=1e-4)
-    torch.testing.assert_close(split, with_kernel, atol=0, rtol=0)
+    torch.testing.assert_close(split, with_kernel, atol=1e-7, rtol=1e-6)
     mixer(tokens).sum().backward()  # training: autograd through PyTorch, never the kernel
     assert calls == [1, 1] and mixer.in_proj.weight.grad is not None
 

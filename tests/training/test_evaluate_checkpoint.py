@@ -2,6 +2,7 @@
 
 import json
 
+from aloha_gpa import precision
 from aloha_gpa.cli import main as cli
 from aloha_gpa.envs import RenderConfig
 from aloha_gpa.training import make_train_config, train
@@ -27,9 +28,18 @@ def test_eval_of_a_checkpoint_writes_results_and_a_recording(data_folder, tmp_pa
 
 def test_fps_command_prints_one_row_per_policy_and_precision(capsys):
     argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
-    assert cli([*argv, "--threads", "1"]) == 0
+    assert cli([*argv, "--threads", "1", "--precision", "fp32", "bf16"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("act ")]
     assert len(rows) == 2 and "fp32" in rows[0] and "bf16" in rows[1] and "GFLOP/chunk" in rows[0]
+
+
+def test_fps_command_measures_bf16_by_default_only_where_it_is_native(capsys, monkeypatch):
+    argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
+    monkeypatch.setattr(precision, "native_bf16", lambda device=None: False)
+    assert cli([*argv, "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("act ")]
+    assert len(rows) == 1 and "fp32" in rows[0] and "bf16 is emulated here" in out
 
 
 def test_fps_command_times_compiled_against_eager(capsys):

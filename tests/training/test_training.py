@@ -7,6 +7,7 @@ import shutil
 import pytest
 import torch
 
+from aloha_gpa import precision
 from aloha_gpa.cli import main as cli
 from aloha_gpa.data import Recording, read_recording
 from aloha_gpa.envs import RenderConfig
@@ -39,13 +40,17 @@ def observation(seed=0):
     }
 
 
-def test_presets_build_valid_configs(data_folder, tmp_path):
+def test_presets_build_valid_configs(data_folder, tmp_path, monkeypatch):
     for preset, size in (("paper", (480, 640)), ("cpu", (120, 160)), ("smoke", (60, 80))):
         config = make_train_config("gpa_ram", data_folder, tmp_path / "run", preset=preset)
         assert config.image_size == size
         assert (config.model.act.state_size, config.model.act.action_size) == (14, 14)  # the data's env
         assert TrainConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
-    assert make_train_config("act", data_folder, tmp_path, preset="cpu").model.inference.bf16
+    for native in (True, False):  # the cpu preset's bf16: where the hardware computes it
+        monkeypatch.setattr(precision, "native_bf16", lambda device=None, native=native: native)
+        config = make_train_config("act", data_folder, tmp_path, preset="cpu")
+        assert config.bf16 is native and config.model.inference.bf16 is native
+        assert make_train_config("act", data_folder, tmp_path, preset="cpu", bf16=True).bf16 is True
     assert make_train_config("act", data_folder, tmp_path, preset="paper").model.act.d_model == 512
 
 
@@ -105,6 +110,17 @@ def test_smoke_training_gives_a_checkpoint_that_acts_like_the_model(
         compiled, _ = load_policy(run / "checkpoints" / "last", compile=True)
         assert compiled.inference.compile and not loaded.inference.compile
         torch.testing.assert_close(compiled.predict_action_chunk(obs), loaded.predict_action_chunk(obs))
+
+
+def test_a_bf16_run_infers_in_bf16_only_where_bf16_is_native(data_folder, tmp_path, monkeypatch):
+    """A run trained under bf16 on a machine with AMX, evaluated on one without: fp32 (emulated
+    bf16 is many times slower), unless asked for."""
+    train(smoke("act", data_folder, tmp_path / "run", steps=1, bf16=True), show_progress=False)
+    last = tmp_path / "run" / "checkpoints" / "last"
+    for native in (True, False):
+        monkeypatch.setattr(precision, "native_bf16", lambda device=None, native=native: native)
+        assert load_policy(last)[0].inference.bf16 is native
+    assert load_policy(last, bf16=True)[0].inference.bf16 is True
 
 
 def curve(run):

@@ -40,8 +40,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "--precision",
         nargs="+",
         choices=("fp32", "bf16"),
-        default=["fp32", "bf16"],
-        help="precisions to measure",
+        help="precisions to measure (default: fp32, and bf16 where the device computes it natively)",
     )
     parser.add_argument("--preset", choices=("paper", "cpu"), default="paper", help="model size")
     parser.add_argument("--ram-mixer", choices=MIXERS, default=MIXERS[0], help="the RAM's sequence mixer")
@@ -61,6 +60,7 @@ def _run_fps(args: argparse.Namespace) -> None:
 
     from aloha_gpa.envs.aloha.constants import ACTION_SIZES, STATE_SIZE
     from aloha_gpa.evaluation.speed import SpeedSetting, compiled_rows, fps_rows, matmul_peak
+    from aloha_gpa.precision import native_bf16
     from aloha_gpa.training.config import preset_model
 
     allowed = POLICY_NAMES + KEYFRAME_POLICY_NAMES
@@ -71,6 +71,10 @@ def _run_fps(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
     device = "cuda" if torch.cuda.is_available() else "cpu"
     print(f"{device}, {torch.get_num_threads()} threads, batch 1, {args.preset}-size models")
+    if args.precision is None:
+        args.precision = ["fp32", "bf16"] if native_bf16(device) else ["fp32"]
+        if not native_bf16(device):
+            print("bf16 is emulated here (no AVX-512 BF16 / AMX): fp32 only; --precision bf16 forces it")
     if device == "cpu":
         peak = {
             p: matmul_peak(torch.float32 if p == "fp32" else torch.bfloat16) / 1e9 for p in args.precision

@@ -58,7 +58,9 @@ def _add_train(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--seed", type=int, help="seeds split, model, batch order, dropout (default: 0)")
     train.add_argument("--loader-workers", type=int, help=f"DataLoader worker processes {PRESET_DEFAULT}")
     train.add_argument(
-        "--bf16", action=argparse.BooleanOptionalAction, help=f"bf16 autocast {PRESET_DEFAULT}"
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        help="bf16 autocast (default: the preset's; cpu: on where the hardware computes bf16)",
     )
     train.add_argument("--ram-mixer", choices=MIXERS, help=f"the RAM's sequence mixer (default: {MIXERS[0]})")
     train.add_argument(

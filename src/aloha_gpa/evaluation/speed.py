@@ -132,18 +132,36 @@ def chunk_flops(policy: Policy, obs: dict[str, torch.Tensor]) -> int:
     return counter.get_total_flops()
 
 
-def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10) -> float:
+def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10, budget_s: float = 5.0) -> float:
     """This device's matmul roof in ``dtype``: FLOP/s of the fastest of ``iterations`` square
-    ``size`` matmuls (the fastest, not the median: a peak, on a machine that may be shared)."""
+    ``size`` matmuls (the fastest, not the median: a peak, on a machine that may be shared).
+
+    Where ``dtype`` is slow (bf16 emulated on a CPU without AVX-512 BF16 / AMX: ~1 GFLOP/s) the
+    matrices shrink and the runs stop after ``budget_s`` seconds, so the roof still takes seconds.
+    """
+    probe = 256
+    while size > probe and _matmul_seconds(dtype, probe) * (size / probe) ** 3 > budget_s / (iterations + 1):
+        size //= 2
     a = torch.randn(size, size).to(dtype)
     b = torch.randn(size, size).to(dtype)
     a @ b
-    fastest = float("inf")
+    fastest, started = float("inf"), time.perf_counter()
     for _ in range(iterations):
         start = time.perf_counter()
         a @ b
         fastest = min(fastest, time.perf_counter() - start)
+        if time.perf_counter() - started > budget_s:
+            break
     return 2 * size**3 / fastest
+
+
+def _matmul_seconds(dtype: torch.dtype, size: int) -> float:
+    """Seconds of one square ``size`` matmul in ``dtype`` (after one warm-up)."""
+    a, b = torch.randn(size, size).to(dtype), torch.randn(size, size).to(dtype)
+    a @ b
+    start = time.perf_counter()
+    a @ b
+    return time.perf_counter() - start
 
 
 @dataclass(frozen=True)

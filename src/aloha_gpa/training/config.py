@@ -20,10 +20,12 @@ from aloha_gpa.data.recordings import read_recording
 from aloha_gpa.models import POLICY_NAMES, ACTConfig, InferenceConfig, PolicyConfig
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES, keyframe_config
+from aloha_gpa.precision import NATIVE, resolve_bf16
 
 PRESETS = ("paper", "cpu", "smoke")
 """``paper``: ACT's hyper-parameters at 480x640, for a GPU. ``cpu``: a smaller model on 120x160
-images under bf16, about an hour on two cores. ``smoke``: a few seconds, for tests and the demo."""
+images (bf16 where the machine computes it natively, see ``aloha_gpa.precision``), about an
+hour on two cores. ``smoke``: a few seconds, for tests and the demo."""
 SCHEDULES = ("constant", "cosine")
 ALL_POLICY_NAMES = (*POLICY_NAMES, *KEYFRAME_POLICY_NAMES)
 """The chunked-action policies (ALOHA) and the keyframe policies (Panda)."""
@@ -41,7 +43,7 @@ _TRAINING = {
               "warmup_steps": 0, "image_size": (480, 640), "bf16": False, "val_every": 2000,
               "checkpoint_every": 10_000, "log_every": 50, "loader_workers": 4, "val_batches": 50},
     "cpu": {"steps": 15_000, "batch_size": 8, "lr": 1e-4, "lr_backbone": 1e-4, "schedule": "cosine",
-            "warmup_steps": 200, "image_size": (120, 160), "bf16": True, "val_every": 1000,
+            "warmup_steps": 200, "image_size": (120, 160), "bf16": NATIVE, "val_every": 1000,
             "checkpoint_every": 2500, "log_every": 25, "loader_workers": 0, "val_batches": 25},
     "smoke": {"steps": 20, "batch_size": 2, "lr": 1e-4, "lr_backbone": 1e-4, "schedule": "constant",
               "warmup_steps": 0, "image_size": (60, 80), "bf16": False, "val_every": 10,
@@ -49,7 +51,7 @@ _TRAINING = {
 }  # fmt: skip
 _GRASP = {
     "paper": {"steps": 20_000, "batch_size": 16, "lr": 1e-4, "image_size": (480, 640), "bf16": False},
-    "cpu": {"steps": 1500, "batch_size": 16, "lr": 3e-4, "image_size": (120, 160), "bf16": True},
+    "cpu": {"steps": 1500, "batch_size": 16, "lr": 3e-4, "image_size": (120, 160), "bf16": NATIVE},
     "smoke": {"steps": 10, "batch_size": 2, "lr": 1e-4, "image_size": (60, 80), "bf16": False},
 }
 
@@ -70,7 +72,7 @@ _KEYFRAME_TRAINING = {
               "bf16": False, "val_every": 2000, "checkpoint_every": 10_000, "log_every": 50,
               "loader_workers": 4, "val_batches": 50},
     "cpu": {"steps": 6000, "batch_size": 8, "lr": 3e-4, "schedule": "cosine", "warmup_steps": 300,
-            "bf16": True, "val_every": 500, "checkpoint_every": 1000, "log_every": 25,
+            "bf16": NATIVE, "val_every": 500, "checkpoint_every": 1000, "log_every": 25,
             "loader_workers": 0, "val_batches": 10},
     "smoke": {"steps": 4, "batch_size": 2, "lr": 1e-3, "schedule": "constant", "warmup_steps": 0,
               "bf16": False, "val_every": 2, "checkpoint_every": 2, "log_every": 1,
@@ -116,7 +118,8 @@ class TrainConfig:
         val_every, val_batches: validation period (steps) and how many fixed batches it averages.
         checkpoint_every, log_every: periods in steps.
         seed: seeds the split, the model, the sampler and dropout.
-        bf16: bf16 autocast for the forward pass (the scan and the loss stay fp32).
+        bf16: bf16 autocast for the forward pass (the scan and the loss stay fp32); ``"native"``
+            (the default) becomes ``True`` where the hardware computes bf16, else ``False``.
         loader_workers: DataLoader worker processes.
         grasp_checkpoint: pretrained detector folder (``gpa_*`` only).
         tasks: the tasks trained on (keyframe policies; ``None``: every task in ``data``).
@@ -142,12 +145,13 @@ class TrainConfig:
     checkpoint_every: int = 2500
     log_every: int = 25
     seed: int = 0
-    bf16: bool = True
+    bf16: bool | str = NATIVE
     loader_workers: int = 0
     grasp_checkpoint: str | None = None
     tasks: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
+        self.bf16 = resolve_bf16(self.bf16)
         if self.policy not in ALL_POLICY_NAMES:
             raise ValueError(f"policy: unknown name {self.policy!r}; allowed: {list(ALL_POLICY_NAMES)}")
         expected = KeyframeConfig if self.is_keyframe else PolicyConfig
@@ -208,11 +212,12 @@ class GraspConfig:
     image_size: tuple[int, int] = (120, 160)
     val_fraction: float = 0.1
     seed: int = 0
-    bf16: bool = True
+    bf16: bool | str = NATIVE
     log_every: int = 25
 
     def __post_init__(self) -> None:
         _check_preset(self.preset)
+        self.bf16 = resolve_bf16(self.bf16)
         _positive(self, ("steps", "batch_size", "lr", "log_every"))
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction: expected a value in (0, 1), got {self.val_fraction}")
@@ -271,6 +276,7 @@ def make_train_config(
     act = preset_model(preset, cameras, env.state_size, env.action_size)
     act = dataclasses.replace(act, **act_values)
     training = {**_TRAINING[preset], **{k: v for k, v in overrides.items() if v is not None}}
+    training["bf16"] = resolve_bf16(training["bf16"])
     model = PolicyConfig(act=act, inference=InferenceConfig(bf16=training["bf16"]), **policy_values)
     return TrainConfig(policy=policy, data=str(data), out=str(out), preset=preset, model=model, **training)
 

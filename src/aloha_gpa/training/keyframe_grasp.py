@@ -29,6 +29,7 @@ from aloha_gpa.data.keyframe_recording import read_keyframe_recording
 from aloha_gpa.files import write_json
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, grasp_errors
+from aloha_gpa.precision import NATIVE, resolve_bf16
 from aloha_gpa.training.checkpoint import (
     CheckpointError,
     optimizer_from_files,
@@ -60,7 +61,7 @@ _TRAINING = {
         "steps": 3000,
         "batch_size": 8,
         "lr": 3e-4,
-        "bf16": True,
+        "bf16": NATIVE,
         "log_every": 25,
         "checkpoint_every": 250,
     },
@@ -91,7 +92,7 @@ class KeyframeGraspConfig:
     weight_decay: float = 1e-4
     val_fraction: float = 0.1
     seed: int = 0
-    bf16: bool = True
+    bf16: bool | str = NATIVE
     log_every: int = 25
     checkpoint_every: int = 250
 
@@ -103,6 +104,7 @@ class KeyframeGraspConfig:
         }
         if bad:
             raise ValueError(f"KeyframeGraspConfig: expected positive values, got {bad}")
+        self.bf16 = resolve_bf16(self.bf16)
         self.data = tuple(str(folder) for folder in self.data)
 
     def to_dict(self) -> dict[str, Any]:

@@ -8,6 +8,7 @@ from typing import Any
 
 from torch import nn
 
+from aloha_gpa import precision
 from aloha_gpa.training.checkpoint import (
     CONFIG_FILE,
     MODEL_FILE,
@@ -33,7 +34,7 @@ def load_policy(
         path: run folder or checkpoint folder.
         temporal_ensemble: ACT's temporal-ensembling coefficient m (``None``: the action queue);
             chunked-action policies only.
-        bf16: override the run's bf16 inference setting.
+        bf16: the inference precision (``None``: the run's where bf16 is native, else fp32).
         compile: predict chunks with the network compiled by ``torch.compile``
             (``InferenceConfig.compile``); chunked-action policies only.
 
@@ -47,6 +48,7 @@ def load_policy(
     meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
     config = read_train_config(folder / CONFIG_FILE, meta)
     family = family_of(config)
+    bf16 = False if bf16 is None and not precision.native_bf16() else bf16  # emulated: slow
     if config.is_keyframe:
         if temporal_ensemble is not None:
             raise ValueError(f"temporal_ensemble: {config.policy!r} predicts keyframes, not action chunks")
