@@ -145,6 +145,17 @@ def test_resume_continues_the_same_loss_curve(data_folder, tmp_path):
     assert load_run_config(run) == config
 
 
+def test_a_resumed_bf16_run_goes_on_in_fp32_when_asked(data_folder, tmp_path, capsys, monkeypatch):
+    run = tmp_path / "run"
+    train(smoke("act", data_folder, run, steps=2, bf16=True), show_progress=False)
+    monkeypatch.setattr(precision, "native_bf16", lambda device=None: False)
+    assert cli(["train", "--resume", str(run), "--steps", "3"]) == 0  # as it was, with a note
+    assert "this machine emulates" in capsys.readouterr().out and load_run_config(run).bf16
+    assert cli(["train", "--resume", str(run), "--steps", "4", "--no-bf16"]) == 0
+    config = load_run_config(run)
+    assert not config.bf16 and not config.model.inference.bf16 and config.steps == 4
+
+
 def test_gpa_without_a_detector_is_refused(data_folder, tmp_path, capsys):
     assert (
         cli(["train", "--policy", "gpa_ram", "--data", str(data_folder), "--out", str(tmp_path / "r")]) == 1

@@ -272,13 +272,30 @@ def _chunk_config(args: argparse.Namespace) -> TrainConfig:
     return config
 
 
+def _resumed_config(args: argparse.Namespace) -> TrainConfig:
+    """The run's configuration, with ``--steps`` and ``--bf16`` / ``--no-bf16`` applied (a run
+    begun under bf16 on a machine with AMX may go on in fp32 on one that emulates bf16)."""
+    from aloha_gpa.precision import native_bf16
+    from aloha_gpa.training import load_run_config
+
+    config = load_run_config(args.resume)
+    if args.steps is not None:
+        config.steps = args.steps
+    if args.bf16 is not None:
+        config.bf16 = args.bf16
+        if not config.is_keyframe:
+            config.model.inference.bf16 = args.bf16
+    elif config.bf16 and not native_bf16():
+        print("this run trains under bf16, which this machine emulates (many times slower); "
+              "--no-bf16 goes on in fp32")  # fmt: skip
+    return config
+
+
 def _run_train(args: argparse.Namespace) -> None:
-    from aloha_gpa.training import load_run_config, train
+    from aloha_gpa.training import train
 
     if args.resume is not None:
-        config = load_run_config(args.resume)
-        if args.steps is not None:
-            config.steps = args.steps
+        config = _resumed_config(args)
         print(f"resuming {args.resume} ({config.policy}) up to step {config.steps}")
     elif args.policy in KEYFRAME_POLICY_NAMES:
         config = _keyframe_config(args)
