@@ -358,7 +358,9 @@ def row(layout: Layout, job: EvalJob, fps: dict[str, float]) -> dict[str, Any]:
         "train_minutes": max(r.get("time_s", 0.0) for r in metrics) / 60,
         "eval_minutes": info.get("minutes"),
         "paper_size_bf16_fps": fps.get(cell.policy),
+        "bf16": checkpoint["train"]["bf16"],
         "measured": today(),
+        "machine": machine(),
         **rates(info["summary"]),
     }
 

@@ -146,8 +146,8 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
         run = root / "runs" / policy
         if policy in args.policies and (run / "config.json").is_file():
             rows[policy] = policy_row(root, run, policy, args.episodes)
-        elif policy in kept:
-            rows[policy] = kept[policy]
+        elif policy in kept:  # rows from before rows were stamped: the earlier table's machine
+            rows[policy] = {"machine": earlier.get("machine"), **kept[policy]}
     return {
         "machine": machine(),
         **identity,
@@ -169,7 +169,9 @@ def policy_row(root: Path, run: Path, policy: str, episodes: int) -> dict[str, A
         "seconds_per_step": curve["seconds"] / steps if curve["seconds"] and steps else None,
         "curve": curve,
         "evaluation": json.loads(info.read_text())["summary"] if info.is_file() else None,
+        "bf16": config["bf16"],
         "measured": today(),
+        "machine": machine(),
     }
 
 

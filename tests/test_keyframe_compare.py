@@ -47,16 +47,25 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
     earlier = {"rvt2": {"steps": 4, "evaluation": {"average_rate": 0.5}}, "c_ram": {"steps": 1}}
     results.mkdir()
     (results / "keyframe_compare.json").write_text(
-        json.dumps({**identity, "policies": earlier, "detector": {"position_error_mm": 9.0}, "latency": [{}]})
+        json.dumps(
+            {
+                **identity,
+                "machine": {"cpu": "elsewhere"},
+                "policies": earlier,
+                "detector": {"position_error_mm": 9.0},
+                "latency": [{}],
+            }
+        )
     )
     run = tmp_path / "root" / "runs" / "c_ram"
     fake_run(run, 4, 4)
-    (run / "config.json").write_text(json.dumps({"train": {"steps": 4, "batch_size": 2}}))
+    (run / "config.json").write_text(json.dumps({"train": {"steps": 4, "batch_size": 2, "bf16": False}}))
     (run / "metrics.jsonl").write_text('{"step": 4, "loss": 1.5, "time_s": 8.0}\n')
     payload = keyframe_compare.table(tmp_path / "root", args, latency=[])
-    assert payload["policies"]["rvt2"] == earlier["rvt2"]  # no run here: kept as measured
+    assert payload["policies"]["rvt2"] == {"machine": {"cpu": "elsewhere"}, **earlier["rvt2"]}  # kept
     fresh = payload["policies"]["c_ram"]  # rebuilt from its run
     assert fresh["steps"] == 4 and fresh["seconds_per_step"] == 2.0 and fresh["evaluation"] is None
+    assert fresh["bf16"] is False and fresh["machine"] == keyframe_compare.machine()
     assert payload["detector"] == {"position_error_mm": 9.0} and payload["latency"] == [{}]
 
     args.demos = 20  # another experiment: nothing of the earlier file is kept
