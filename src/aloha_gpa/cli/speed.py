@@ -73,7 +73,7 @@ def _run_fps(args: argparse.Namespace) -> None:
     print(f"{device}, {torch.get_num_threads()} threads, batch 1, {args.preset}-size models")
     if args.precision is None:
         args.precision = ["fp32", "bf16"] if native_bf16(device) else ["fp32"]
-        if not native_bf16(device):
+        if args.precision == ["fp32"]:
             print("bf16 is emulated here (no AVX-512 BF16 / AMX): fp32 only; --precision bf16 forces it")
     if device == "cpu":
         peak = {

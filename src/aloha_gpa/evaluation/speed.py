@@ -140,7 +140,8 @@ def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10, budg
     matrices shrink and the runs stop after ``budget_s`` seconds, so the roof still takes seconds.
     """
     probe = 256
-    while size > probe and _matmul_seconds(dtype, probe) * (size / probe) ** 3 > budget_s / (iterations + 1):
+    seconds = _matmul_seconds(dtype, probe)
+    while size > probe and seconds * (size / probe) ** 3 > budget_s / (iterations + 1):
         size //= 2
     a = torch.randn(size, size).to(dtype)
     b = torch.randn(size, size).to(dtype)
