@@ -129,31 +129,42 @@ def normalised_xyz(points: Tensor, mask: Tensor) -> Tensor:
 def _splat_entries(
     points: Tensor, mask: Tensor, resolution: int, views: tuple[View, ...], radius: int
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """Flat pixel index, depth and point index of every (point, view, splat offset) that lands in an image."""
+    """Flat pixel index, depth and point index of every (point, view, splat offset), flattened.
+
+    An entry that lands outside its image (or belongs to a masked point) gets the spare pixel
+    index ``B * V * res * res``, one past the images, instead of being dropped, and the indices
+    are built from a row part and a column part in int32 (int64 past its range): boolean
+    indexing and int64 (row, col) pairs of the (B, N, V, K) entries made this most of a keyframe
+    training step's time.
+    """
     batch, count = points.shape[:2]
+    spare = batch * len(views) * resolution * resolution
+    kind = torch.int32 if max(spare, batch * count) < torch.iinfo(torch.int32).max else torch.int64
     camera = _camera_coordinates(points, views)  # (B, N, V, 3)
-    centre = torch.floor((camera[..., :2] + 1) * resolution / 2).long()  # (col, row) of the hit pixel
-    steps = torch.arange(-radius, radius + 1, device=points.device)
-    offsets = torch.cartesian_prod(steps, steps)  # (K, 2)
-    pixel = centre[:, :, :, None, :] + offsets  # (B, N, V, K, 2)
-    inside = ((pixel >= 0) & (pixel < resolution)).all(-1) & mask[:, :, None, None]
-    view = torch.arange(len(views), device=points.device)[None, None, :, None]
-    sample = torch.arange(batch, device=points.device)[:, None, None, None]
-    flat = ((sample * len(views) + view) * resolution + pixel[..., 1]) * resolution + pixel[..., 0]
-    depth = camera[..., 2, None].expand_as(flat)
-    index = (sample * count + torch.arange(count, device=points.device)[None, :, None, None]).expand_as(flat)
-    return flat[inside], depth[inside], index[inside]
+    hit = torch.floor((camera[..., :2] + 1) * resolution / 2).to(kind)  # (col, row) of the hit
+    steps = torch.arange(-radius, radius + 1, dtype=kind, device=points.device)
+    col, row = hit[..., 0, None] + steps, hit[..., 1, None] + steps  # (B, N, V, 2r + 1) each
+    inside = ((col >= 0) & (col < resolution))[..., :, None] & ((row >= 0) & (row < resolution))[..., None, :]
+    inside &= mask[:, :, None, None, None]
+    image = torch.arange(batch * len(views), dtype=kind, device=points.device).view(batch, 1, -1)
+    start = (image * (resolution * resolution))[..., None, None]  # (B, 1, V, 1, 1)
+    flat = start + col[..., :, None] + (row * resolution)[..., None, :]  # (B, N, V, 2r + 1, 2r + 1)
+    flat = torch.where(inside, flat, spare)
+    depth = camera[..., 2, None, None].expand(flat.shape)
+    index = torch.arange(batch * count, dtype=kind, device=points.device).view(batch, count, 1, 1, 1)
+    return flat.flatten().long(), depth.flatten(), index.expand(flat.shape).flatten()
 
 
 def _zbuffer(flat: Tensor, depth: Tensor, index: Tensor, size: int) -> tuple[Tensor, Tensor]:
-    """Per pixel the nearest depth (inf if empty) and the winning point (lowest index among ties, -1)."""
-    nearest = torch.full((size,), torch.inf, dtype=depth.dtype, device=depth.device)
+    """Per pixel the nearest depth (inf if empty) and the winning point (lowest index among ties, -1);
+    entries at the spare pixel ``size`` are ignored."""
+    nearest = torch.full((size + 1,), torch.inf, dtype=depth.dtype, device=depth.device)
     nearest = nearest.scatter_reduce(0, flat, depth, reduce="amin")
-    wins = depth == nearest[flat]
-    sentinel = torch.iinfo(torch.long).max
-    winner = torch.full((size,), sentinel, dtype=torch.long, device=depth.device)
-    winner = winner.scatter_reduce(0, flat[wins], index[wins], reduce="amin")
-    return nearest, torch.where(winner == sentinel, -1, winner)
+    sentinel = torch.iinfo(index.dtype).max
+    candidates = torch.where(depth == nearest[flat], index, sentinel)  # only the nearest compete
+    winner = torch.full((size + 1,), sentinel, dtype=index.dtype, device=depth.device)
+    winner = winner.scatter_reduce(0, flat, candidates, reduce="amin")[:size].long()
+    return nearest[:size], torch.where(winner == sentinel, -1, winner)
 
 
 def pixel_location_channels(
