@@ -191,6 +191,15 @@ def test_frame_gives_images_depth_clouds_and_camera_matrices(episode):
     assert set(frame) == {*episode.low_dim, "rgb", "depth", "point_cloud", "intrinsics", "extrinsics"}
 
 
+def test_each_frame_is_one_compressed_chunk(episode):
+    """An item reads one frame: one chunk per frame, so a read decompresses that frame only."""
+    with h5py.File(episode.path) as file:
+        for kind in ("rgb", "depth"):
+            for camera in ("front", "wrist"):
+                images = file[f"frames/{kind}/{camera}"]
+                assert images.chunks == (1, *images.shape[1:]) and images.compression == "lzf"
+
+
 def test_extrinsics_are_per_frame(episode):
     """The wrist camera moves with the arm between two frames; the front camera does not."""
     first, later = episode.frame(0), episode.frame(int(episode.keyframe_steps[0]))

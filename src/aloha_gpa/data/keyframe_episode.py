@@ -145,14 +145,27 @@ def write_keyframe_episode(
             group.attrs["far"] = frames["far"]
             group.create_dataset("steps", data=np.asarray(frames["steps"], dtype=np.int64))
             for camera, images in frames["rgb"].items():
-                group.create_dataset(f"rgb/{camera}", data=images, compression=compression, chunks=True)
-                group.create_dataset(f"depth/{camera}", data=frames["depth"][camera], compression=compression)
+                depth = frames["depth"][camera]
+                group.create_dataset(
+                    f"rgb/{camera}", data=images, compression=compression, chunks=_per_frame(images)
+                )
+                group.create_dataset(
+                    f"depth/{camera}", data=depth, compression=compression, chunks=_per_frame(depth)
+                )
                 group.create_dataset(f"extrinsics/{camera}", data=frames["extrinsics"][camera])
                 group.create_dataset(f"intrinsics/{camera}", data=frames["intrinsics"][camera])
         os.replace(temporary, path)
     finally:
         temporary.unlink(missing_ok=True)
     return path
+
+
+def _per_frame(images: np.ndarray) -> tuple[int, ...] | bool:
+    """One frame per HDF5 chunk: a training item reads one frame, and h5py's automatic chunks
+    (5 frames x 32 x 32 here) made each read decompress five frames in 16 pieces (38 -> 8 ms a
+    frame of four cameras, measured); automatic chunks for an empty stack."""
+    images = np.asarray(images)
+    return (1, *images.shape[1:]) if len(images) else True
 
 
 def is_keyframe_file(path: Path) -> bool:
