@@ -386,7 +386,7 @@ def table(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> dict[
         (curves if job.checkpoint.startswith("step_") else rows).append(row(layout, job, fps))
     identity = {"plan": plan.name, "eval_seed": EVAL_SEED}
     earlier = earlier_results(results, identity) or {}
-    order = {row_key(r): i for i, r in enumerate(plan_rows(plan))}
+    order = {job_key(job): i for i, job in enumerate(eval_jobs(plan, list(plan.cells)))}
 
     def in_plan_order(merged: list[dict[str, Any]]) -> list[dict[str, Any]]:
         return sorted(merged, key=lambda r: order.get(row_key(r), len(order)))
@@ -399,22 +399,11 @@ def table(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> dict[
     }
 
 
-def plan_rows(plan: Plan) -> list[dict[str, Any]]:
-    """The identifying fields of every row the plan can produce, in the plan's order."""
-    return [
-        {
-            "policy": job.cell.policy,
-            "task": job.cell.task,
-            "control_hz": job.cell.control_hz,
-            "train_seed": job.cell.seed,
-            "preset": job.cell.preset,
-            "checkpoint": job.checkpoint,
-            "inference": job.inference,
-            "episodes": job.episodes,
-            "image_size": list(input_size(job.cell)),
-        }
-        for job in eval_jobs(plan, list(plan.cells))
-    ]
+def job_key(job: EvalJob) -> tuple:
+    """The :func:`row_key` of the row ``job``'s evaluation gives."""
+    cell = job.cell
+    fields = (cell.policy, cell.task, cell.control_hz, cell.seed, cell.preset, job.checkpoint)
+    return (*fields, job.inference, job.episodes, tuple(input_size(cell)))
 
 
 def print_table(payload: dict[str, Any], checkpoint: str = "best") -> None:

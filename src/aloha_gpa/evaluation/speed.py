@@ -140,9 +140,15 @@ def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10, budg
     matrices shrink and the runs stop after ``budget_s`` seconds, so the roof still takes seconds.
     """
     probe = 256
-    seconds = _matmul_seconds(dtype, probe)
+    seconds = _fastest_matmul(dtype, probe, 1, budget_s)
     while size > probe and seconds * (size / probe) ** 3 > budget_s / (iterations + 1):
         size //= 2
+    return 2 * size**3 / _fastest_matmul(dtype, size, iterations, budget_s)
+
+
+def _fastest_matmul(dtype: torch.dtype, size: int, iterations: int, budget_s: float) -> float:
+    """Seconds of the fastest of ``iterations`` square ``size`` matmuls in ``dtype`` (after one
+    warm-up), stopping early once ``budget_s`` seconds have passed."""
     a = torch.randn(size, size).to(dtype)
     b = torch.randn(size, size).to(dtype)
     a @ b
@@ -153,16 +159,7 @@ def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10, budg
         fastest = min(fastest, time.perf_counter() - start)
         if time.perf_counter() - started > budget_s:
             break
-    return 2 * size**3 / fastest
-
-
-def _matmul_seconds(dtype: torch.dtype, size: int) -> float:
-    """Seconds of one square ``size`` matmul in ``dtype`` (after one warm-up)."""
-    a, b = torch.randn(size, size).to(dtype), torch.randn(size, size).to(dtype)
-    a @ b
-    start = time.perf_counter()
-    a @ b
-    return time.perf_counter() - start
+    return fastest
 
 
 @dataclass(frozen=True)
