@@ -33,12 +33,14 @@ from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
 from common import (
     RESULTS_DIR,
+    StageError,
     earlier_results,
     in_parallel,
     machine,
     merge_rows,
     require_trained,
     run_command,
+    run_main,
     today,
     trained_step,
 )
@@ -284,7 +286,7 @@ def evaluate_job(plan: Plan, layout: Layout, job: EvalJob, threads: int) -> None
         return
     checkpoint = layout.run(job.cell) / "checkpoints" / job.checkpoint
     if not checkpoint.is_dir():
-        raise RuntimeError(f"{checkpoint}: missing; train the cell first")
+        raise StageError(f"{checkpoint}: missing; train the cell first")
     argv = [
         "eval",
         "--checkpoint",
@@ -541,4 +543,4 @@ def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, A
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -18,6 +18,19 @@ from aloha_gpa.files import write_json
 RESULTS_DIR = Path(__file__).parent / "results"
 
 
+class StageError(RuntimeError):
+    """A stage of a benchmark driver cannot go on (a failed command, a run short of its budget):
+    the drivers print its message as one line instead of a traceback."""
+
+
+def run_main(main: Callable[[], object]) -> None:
+    """A driver's entry point: ``main()``, with a :class:`StageError` ending the process on one line."""
+    try:
+        main()
+    except StageError as error:
+        sys.exit(f"error: {error}")
+
+
 def machine() -> dict[str, object]:
     """CPU model, core count and Python version of this machine."""
     model = platform.processor() or "unknown"
@@ -80,7 +93,7 @@ def run_command(argv: list[str], threads: int, log: Path) -> None:
             [sys.executable, "-m", "aloha_gpa.cli", *argv], env=environment, stdout=output, stderr=output
         )
     if result.returncode != 0:
-        raise RuntimeError(f"aloha-gpa {' '.join(argv)} failed (rc {result.returncode}); see {log}")
+        raise StageError(f"aloha-gpa {' '.join(argv)} failed (rc {result.returncode}); see {log}")
 
 
 def trained_step(run: Path) -> int:
@@ -94,7 +107,7 @@ def require_trained(run: Path, steps: int | None = None) -> None:
     stopped by SIGTERM saves ``last`` and exits normally, and must not be evaluated as finished."""
     target = steps or json.loads((run / "config.json").read_text())["train"]["steps"]
     if trained_step(run) < target:
-        raise RuntimeError(
+        raise StageError(
             f"{run}: trained to step {trained_step(run)} of {target} (stopped early); "
             "rerun the command to continue"
         )

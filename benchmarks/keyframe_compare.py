@@ -36,6 +36,7 @@ from common import (
     machine,
     require_trained,
     run_command,
+    run_main,
     today,
     trained_step,
 )
@@ -288,4 +289,4 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -120,6 +120,16 @@ def test_a_run_stopped_early_is_not_taken_for_finished(tmp_path, monkeypatch):
         aloha_table.require_trained(layout.run(cell))  # the budget from config.json
 
 
+def test_the_driver_reports_a_stopped_run_on_one_line(tmp_path):
+    """Run as a script, the same stop ends the process with one ``error:`` line, no traceback."""
+    run = tmp_path / "run"
+    fake_run(run, 5, 20)
+    with pytest.raises(SystemExit) as stop:
+        aloha_table.run_main(lambda: aloha_table.require_trained(run))
+    message = str(stop.value.code)
+    assert message == f"error: {run}: trained to step 5 of 20 (stopped early); rerun the command to continue"
+
+
 def earlier_row(policy: str, checkpoint: str, measured: str = "2026-12-01") -> dict:
     """A row of an earlier results file, as ``aloha_table.row`` writes it (the fields that matter)."""
     return {
