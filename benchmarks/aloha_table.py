@@ -408,6 +408,45 @@ def job_key(job: EvalJob) -> tuple:
     return (*fields, job.inference, job.episodes, tuple(input_size(cell)))
 
 
+def progress(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> list[dict[str, Any]]:
+    """Where each cell stands: demos recorded, steps trained, evaluations finished (here or as a
+    row of the committed results file), so a matrix spread over sessions shows what is left."""
+    earlier = earlier_results(results, {"plan": plan.name, "eval_seed": EVAL_SEED}) or {}
+    committed = {row_key(r) for r in earlier.get("rows", []) + earlier.get("learning_curves", [])}
+    states = []
+    for cell in cells:
+        jobs = eval_jobs(plan, [cell])
+        evaluated = [
+            layout.evaluation(j.cell, j.checkpoint, j.inference, j.episodes).is_file()
+            or job_key(j) in committed
+            for j in jobs
+        ]
+        states.append(
+            {
+                "cell": f"{cell.data_name}/{cell.name}",
+                "demos": len(list(layout.data(cell).glob("episode_*.hdf5"))),
+                "trained_step": trained_step(layout.run(cell)),
+                "budget_steps": cell.steps or preset_steps(cell.preset),
+                "evaluations": sum(evaluated),
+                "evaluations_planned": len(jobs),
+            }
+        )
+    return states
+
+
+def print_progress(states: list[dict[str, Any]]) -> None:
+    print(f"{'cell':<44} {'demos':>5} {'trained':>13} {'evaluations':>11}")
+    for s in states:
+        trained = f"{s['trained_step']}/{s['budget_steps']}"
+        evaluations = f"{s['evaluations']}/{s['evaluations_planned']}"
+        print(f"{s['cell']:<44} {s['demos']:>5} {trained:>13} {evaluations:>11}")
+    left = sum(max(0, s["budget_steps"] - s["trained_step"]) for s in states)
+    print(
+        f"{left} training steps and {sum(s['evaluations_planned'] - s['evaluations'] for s in states)}"
+        " evaluations left"
+    )
+
+
 def print_table(payload: dict[str, Any], checkpoint: str = "best") -> None:
     """The paper's layout: per policy and setting, the subtask rates, strict success, FPS."""
     print(
@@ -515,11 +554,18 @@ def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, A
         help="stop after this stage (default: table, everything)",
     )
     parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="where aloha_table.{json,png} go")
+    parser.add_argument(
+        "--status", action="store_true", help="print where each selected cell stands and exit (runs nothing)"
+    )
     args = parser.parse_args(argv)
     plan, layout = plan or PLANS[args.plan](), Layout(args.root)
     if args.record_size:
         plan = replace(plan, record_size=args.record_size)
     cells = select(plan, args)
+    name = "aloha_table" if plan.name == "paper" else f"aloha_table_{plan.name}"
+    if args.status:
+        print_progress(progress(plan, layout, cells, args.results / f"{name}.json"))
+        return {}
     stages = ("data", "grasp", "train", "eval", "table")
     last = stages.index(args.stage)
     threads = max(1, (os.cpu_count() or 1) // args.jobs)
@@ -530,7 +576,6 @@ def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, A
         in_parallel(lambda cell, t: train_cell(plan, layout, cell, t), cells, args.jobs)
     if last >= 3:
         in_parallel(lambda job, t: evaluate_job(plan, layout, job, t), eval_jobs(plan, cells), args.jobs)
-    name = "aloha_table" if plan.name == "paper" else f"aloha_table_{plan.name}"
     payload = table(plan, layout, cells, args.results / f"{name}.json")
     if last >= 4:
         args.results.mkdir(parents=True, exist_ok=True)

@@ -175,3 +175,19 @@ def test_a_row_rebuilt_from_a_run_replaces_the_earlier_one():
         ("last", "2026-12-18"),
         ("best", "2026-12-01"),
     ]
+
+
+def test_progress_counts_steps_and_evaluations_done_here_or_committed(tmp_path):
+    """``--status``: a half-trained cell, one evaluation on disk and one as a committed row."""
+    layout, results = aloha_table.Layout(tmp_path / "root"), tmp_path / "aloha_table_test.json"
+    act = PLAN.cells[0]
+    fake_run(layout.run(act), 5, 20)
+    evaluation = layout.evaluation(act, "best", "queue", 1)
+    evaluation.parent.mkdir(parents=True)
+    evaluation.write_text("{}")
+    committed = {"plan": "test", "eval_seed": aloha_table.EVAL_SEED, "rows": [earlier_row("gpa_ram", "last")]}
+    results.write_text(json.dumps(committed))
+    states = aloha_table.progress(PLAN, layout, list(PLAN.cells), results)
+    trained = [(s["trained_step"], s["budget_steps"], s["evaluations"]) for s in states]
+    assert trained == [(5, 20, 1), (0, 20, 1)]  # act: best on disk; gpa_ram: last committed
+    assert [s["evaluations_planned"] for s in states] == [2, 2]
