@@ -435,6 +435,7 @@ def progress(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> li
 
 
 def print_progress(states: list[dict[str, Any]]) -> None:
+    """One line per cell of :func:`progress`, then the steps and evaluations left in all."""
     print(f"{'cell':<44} {'demos':>5} {'trained':>13} {'evaluations':>11}")
     for s in states:
         trained = f"{s['trained_step']}/{s['budget_steps']}"
