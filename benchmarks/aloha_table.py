@@ -160,8 +160,9 @@ class Layout:
         )
 
 
-def preset_steps(preset: str) -> int:
-    return int(preset_training(preset)["steps"])
+def budget_steps(cell: Cell) -> int:
+    """The cell's training budget (the preset's unless the cell says otherwise)."""
+    return cell.steps or int(preset_training(cell.preset)["steps"])
 
 
 def input_size(cell: Cell) -> tuple[int, int]:
@@ -225,7 +226,7 @@ def pretrain(layout: Layout, cells: list[Cell], threads: int) -> None:
 
 def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
     """Train (or resume, or skip) one cell's run."""
-    run, steps = layout.run(cell), cell.steps or preset_steps(cell.preset)
+    run, steps = layout.run(cell), budget_steps(cell)
     log = layout.root / "logs" / f"train_{cell.data_name}_{cell.name}.log"
     if trained_step(run) >= steps:
         return
@@ -354,7 +355,7 @@ def row(layout: Layout, job: EvalJob, fps: dict[str, float]) -> dict[str, Any]:
         "inference": job.inference,
         "checkpoint": job.checkpoint,
         "steps": checkpoint["step"],
-        "budget_steps": cell.steps or preset_steps(cell.preset),
+        "budget_steps": budget_steps(cell),
         "image_size": list(size),
         "tokens_per_camera": (size[0] // STRIDE) * (size[1] // STRIDE),
         "train_minutes": max(r.get("time_s", 0.0) for r in metrics) / 60,
@@ -426,7 +427,7 @@ def progress(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> li
                 "cell": f"{cell.data_name}/{cell.name}",
                 "demos": len(list(layout.data(cell).glob("episode_*.hdf5"))),
                 "trained_step": trained_step(layout.run(cell)),
-                "budget_steps": cell.steps or preset_steps(cell.preset),
+                "budget_steps": budget_steps(cell),
                 "evaluations": sum(evaluated),
                 "evaluations_planned": len(jobs),
             }
