@@ -9,7 +9,9 @@ For every task (or ``--tasks``):
   128x128, images every 10th frame and at keyframes) on ``--workers`` processes;
 - keyframe-environment step time (median over the oracle's steps, without images) and render
   time per camera (RGB + depth, median of 20 frames each).
-Prints a table, writes ``benchmarks/results/panda_suite.json`` and ``panda_suite.png``.
+Prints a table, writes ``benchmarks/results/panda_suite.json`` and ``panda_suite.png``. Each row
+carries the machine and date it was measured on; a run of some ``--tasks`` replaces their rows and
+keeps the other tasks' rows of the committed file.
 
     python benchmarks/panda_suite.py [--seeds 100] [--oracle-episodes 25] [--record-episodes 20]
 """
@@ -30,7 +32,7 @@ from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
 from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.evaluation.keyframe_oracle import keyframe_oracle
-from common import RESULTS_DIR, machine, write_result
+from common import RESULTS_DIR, earlier_results, machine, merge_rows, today, write_result
 
 PANDA = envs.SUITES["panda"]
 
@@ -154,6 +156,7 @@ def main() -> None:
     rows = []
     for task in args.tasks:
         row = {"task": task, "variations": PANDA.variation_count(task), **scripted(task, args.seeds)}
+        row |= {"machine": machine(), "date": today()}
         oracle = keyframe_oracle(task, episodes=args.oracle_episodes, seed=0, show_progress=False).summary()
         row |= {
             "scripted_rate": row["success"] / row["seeds"],
@@ -172,8 +175,12 @@ def main() -> None:
             f"render {np.mean(list(row['render_ms_per_camera'].values())):.1f} ms/camera",
             flush=True,
         )
-    path = write_result("panda_suite", {"machine": machine(), "args": vars(args), "rows": rows})
-    plot(rows, RESULTS_DIR / "panda_suite.png")
+    earlier = earlier_results(RESULTS_DIR / "panda_suite.json", {}) or {"rows": []}
+    kept = [{"machine": earlier.get("machine"), **row} for row in earlier["rows"]]
+    merged = merge_rows(kept, rows, key=lambda row: row["task"])
+    merged.sort(key=lambda row: PANDA.tasks.index(row["task"]))
+    path = write_result("panda_suite", {"args": vars(args), "rows": merged})
+    plot(merged, RESULTS_DIR / "panda_suite.png")
     print(f"wrote {path} and {RESULTS_DIR / 'panda_suite.png'}")
 
 

@@ -4,11 +4,13 @@ A test module names its task in ``TASK``; the ``env`` fixture loads it once per 
 cameras). The ``panda`` fixture hands out the helpers below as one namespace (this folder is not a
 package, so its tests cannot import them by name): ``panda.reset``, ``panda.scene``,
 ``panda.record``, ``panda.set_joint``, ``panda.run_waypoints``, ``panda.assert_described``,
-``panda.assert_deterministic`` and ``panda.assert_heuristic_matches``.
+``panda.assert_deterministic``, ``panda.assert_heuristic_matches`` and
+``panda.first_seed_turned_into``.
 """
 
 from __future__ import annotations
 
+import itertools
 from types import SimpleNamespace
 
 import numpy as np
@@ -109,6 +111,17 @@ def assert_heuristic_matches(env, seed: int, variation: int) -> tuple[ScriptResu
     return result, frames
 
 
+def first_seed_turned_into(env, quadrant: int, variation: int) -> int:
+    """The first seed whose layout turn (the definition's ``yaw``) lies in ``quadrant`` (0: [-180,
+    -90) deg, ..., 3: [90, 180)) with ``variation``."""
+
+    def turned(seed: int) -> bool:
+        definition, _ = reset(env, seed, variation)
+        return int((definition.yaw + np.pi) // (np.pi / 2)) == quadrant
+
+    return next(seed for seed in itertools.count() if turned(seed))
+
+
 HELPERS = SimpleNamespace(
     reset=reset,
     scene=scene,
@@ -118,6 +131,7 @@ HELPERS = SimpleNamespace(
     assert_described=assert_described,
     assert_deterministic=assert_deterministic,
     assert_heuristic_matches=assert_heuristic_matches,
+    first_seed_turned_into=first_seed_turned_into,
 )
 
 

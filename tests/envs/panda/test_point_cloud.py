@@ -18,8 +18,8 @@ FIXED = ("front", "left_shoulder", "right_shoulder")
 
 @pytest.fixture(scope="module")
 def scene():
-    """meat_off_grill (seed 0, variation 0) at its first frame: (env, observation)."""
-    env = load("meat_off_grill", seed=0, variation=0, render=RenderConfig.fast(), image_size=SIZE)
+    """meat_off_grill (seed 3, variation 0) at its first frame: (env, observation)."""
+    env = load("meat_off_grill", seed=3, variation=0, render=RenderConfig.fast(), image_size=SIZE)
     observation = env.reset().observation
     yield env, observation
     env.task.close()

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.objects import place_free_body
+from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.task import COLORS
 from aloha_gpa.envs.panda.tasks.insert_peg import (
     BASE_TOP,
+    GRASP_HEIGHT,
     PEG_HALF,
+    PEG_HEIGHT,
     PEG_TOP,
     PEGS,
     RING_DISTANCE,
@@ -21,10 +26,20 @@ from aloha_gpa.envs.panda.tasks.insert_peg import (
 TASK = "insert_onto_square_peg"
 
 
-def _put_ring(physics, xy: np.ndarray, height: float) -> None:
-    """The ring at rest with its bottom ``height`` above the base's top, centred on ``xy``."""
-    place_free_body(physics, "ring", np.array([*xy, BASE_TOP + height + RING_HALF_HEIGHT]))
+SETTLE_STEPS = 300
+"""Physics steps (0.6 s) for a ring set down by a test to come to rest."""
+
+
+def _put_ring(physics, xy: np.ndarray, height: float, settle: bool = False) -> None:
+    """The ring at rest with its bottom ``height`` above the base's top, centred on ``xy``, turned
+    square with the base; ``settle``: then let the physics run until it rests."""
+    yaw = float(
+        2.0 * np.arctan2(physics.body_quaternion("peg_base")[3], physics.body_quaternion("peg_base")[0])
+    )
+    place_free_body(physics, "ring", np.array([*xy, BASE_TOP + height + RING_HALF_HEIGHT]), yaw)
     physics.forward()
+    for _ in range(SETTLE_STEPS if settle else 0):
+        physics.step()
 
 
 def test_same_seed_same_scene_and_demo(env, panda) -> None:
@@ -60,19 +75,57 @@ def test_ring_is_clear_of_the_base_and_inside_the_workspace(env, panda) -> None:
 
 @pytest.mark.parametrize(("seed", "variation"), [(0, 3), (1, 17)])
 def test_success_only_with_the_ring_around_the_target_peg(env, panda, seed: int, variation: int) -> None:
-    """False at reset; true after the script, whose keyframes PerAct's heuristic finds; false with the
-    ring around another peg, or resting on the target peg's top, or beside it."""
+    """False at reset; true after the script, whose keyframes PerAct's heuristic finds; settled: true
+    with the ring down the target peg, false down another; false with the ring centred on the target
+    peg but in its upper half, at its top, or beside it."""
     definition, physics = panda.reset(env, seed, variation)
     assert not definition.success(physics)
     result, _ = panda.assert_heuristic_matches(env, seed, variation)
     assert len(result.keyframe_steps) == 8
     peg = definition.peg_position(definition.target)
     other = definition.peg_position(next(name for name in PEGS if name != definition.target))
-    _put_ring(physics, other, 0.0)
+    _put_ring(physics, other, 0.01, settle=True)
     assert not definition.success(physics)
+    _put_ring(physics, peg, 0.01, settle=True)
+    assert physics.body_position("ring")[2] < BASE_TOP + RING_HALF_HEIGHT + 0.001  # it fell to the base
+    assert definition.success(physics)
     _put_ring(physics, peg, PEG_TOP - BASE_TOP)
+    assert not definition.success(physics)
+    _put_ring(physics, peg, PEG_HEIGHT / 2 - RING_HALF_HEIGHT + 0.002)  # the centre just in the upper half
     assert not definition.success(physics)
     _put_ring(physics, peg + [2 * PEG_HALF, 0.0], 0.0)
     assert not definition.success(physics)
     _put_ring(physics, peg, 0.0)
     assert definition.success(physics)
+
+
+@pytest.mark.parametrize("ring_centre_below_top", [0.005, PEG_HEIGHT - RING_HALF_HEIGHT - 0.004])
+def test_a_held_ring_does_not_count(env, monkeypatch, ring_centre_below_top: float) -> None:
+    """The script up to the insertion without its release, the ring held with its centre just under
+    the peg's top or near the base: around the peg, but no success while held."""
+    definition = env.task.definition
+    script = definition.waypoints
+
+    def holding(physics):
+        waypoints = script(physics)[:5]
+        insert = waypoints[4]
+        tcp_z = PEG_TOP - ring_centre_below_top - RING_HALF_HEIGHT + GRASP_HEIGHT
+        held = dataclasses.replace(
+            insert, position=np.array([*insert.position[:2], tcp_z]), gripper_open=False
+        )
+        return [*waypoints[:4], held]
+
+    monkeypatch.setattr(definition, "waypoints", holding)
+    result = run_script(env, 2, variation=4)
+    physics = env.physics
+    ring = physics.body_position("ring")
+    offset = ring[:2] - definition.peg_position(definition.target)
+    assert not result.failure and physics.grasped_bodies()
+    assert np.all(np.abs(offset) < PEG_HALF) and ring[2] < PEG_TOP
+    assert not definition.success(physics)
+
+
+def test_base_turns_the_whole_circle(env, panda) -> None:
+    """The peg base is turned uniformly in +-180 deg (RLBench's default base rotation)."""
+    yaws = np.array([panda.reset(env, seed, 0)[0].base_yaw for seed in range(40)])
+    assert yaws.min() < -0.8 * np.pi and yaws.max() > 0.8 * np.pi

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from aloha_gpa.envs.panda.motion import MotionController
 from aloha_gpa.envs.panda.tasks.push_buttons import (
     BUTTON_COLORS,
+    CAP_RGB,
+    MAX_BUTTONS,
     PRESS_THRESHOLD,
-    PRESSED_RGB,
-    UNPRESSED_RGB,
     variation_colours,
 )
 
@@ -47,7 +48,7 @@ def test_every_variation_builds_and_is_described(env, panda) -> None:
         assert len(set(definition.button_colours)) == 3
         for i, name in enumerate(definition.button_colours):
             assert np.allclose(model.geom(f"button{i}_base").rgba[:3], rgb[name])
-            assert np.allclose(model.geom(f"button{i}_cap").rgba[:3], UNPRESSED_RGB)
+            assert np.allclose(model.geom(f"button{i}_cap").rgba[:3], CAP_RGB)
         descriptions = panda.assert_described(env, variation, *colours)
         assert len(descriptions) == 3
         assert texts.setdefault(colours, descriptions[0]) == descriptions[0]
@@ -56,7 +57,8 @@ def test_every_variation_builds_and_is_described(env, panda) -> None:
 
 @pytest.mark.parametrize(("seed", "variation"), [(0, 2), (1, 1)])
 def test_success_only_at_the_scripted_end(env, panda, seed: int, variation: int) -> None:
-    """False at reset, true after the presses (and still once the caps spring back), caps lit."""
+    """False at reset, true after the presses (and still once the caps spring back); the caps keep
+    their colour (RLBench's recolouring never runs: its JointCondition never returns (True, True))."""
     definition, physics = panda.reset(env, seed, variation)
     assert not definition.success(physics)
     result, _ = panda.assert_heuristic_matches(env, seed, variation)
@@ -65,15 +67,25 @@ def test_success_only_at_the_scripted_end(env, panda, seed: int, variation: int)
     assert len(result.keyframe_steps) == 3 * count
     assert result.keyframe_actions[:, 8].tolist() == [0.0, 1.0, 1.0] * count
     assert not any(definition.pressed(physics))  # the springs pushed the caps back up
-    for i in range(3):
-        lit = np.allclose(physics.model.ptr.geom(f"button{i}_cap").rgba[:3], PRESSED_RGB)
-        assert lit == (i < count)
+    for i in range(MAX_BUTTONS):
+        assert np.allclose(physics.model.ptr.geom(f"button{i}_cap").rgba[:3], CAP_RGB)
 
 
 def test_pressing_in_the_wrong_order_fails(env, panda) -> None:
-    """The script's presses of a 2-button variation run in reverse order: no success."""
-    panda.run_waypoints(env, 6, 1, lambda waypoints: waypoints[3:] + waypoints[:3])  # the second button first
-    assert all(env.task.definition.lit[:2])  # both were pressed
+    """The script's presses of a 2-button variation run in reverse order: both are pressed, no success."""
+    deepest = np.zeros(MAX_BUTTONS)
+
+    def keep(time_step) -> None:
+        presses = [env.physics.joint_value(f"button{i}_joint") for i in range(MAX_BUTTONS)]
+        np.maximum(deepest, presses, out=deepest)
+
+    panda.reset(env, 6, 1)
+    controller = MotionController(env, on_step=keep)
+    controller.reset()
+    waypoints = env.task.definition.waypoints(env.physics)
+    for waypoint in waypoints[3:] + waypoints[:3]:  # the second button first
+        controller.execute(waypoint)
+    assert np.all(deepest[:2] > PRESS_THRESHOLD)
     assert not env.task.definition.success(env.physics)
     assert not env.task.progress.success
 
@@ -102,3 +114,16 @@ def test_success_pointer_follows_rlbench(env, panda) -> None:
         env.task.definition.success(physics)
         press(button, 0.0)
     assert env.task.definition.success(physics)
+
+
+def test_buttons_turn_the_whole_circle(env, panda) -> None:
+    """Each button is turned uniformly in +-180 deg, as RLBench's base and spawn boundary turn it."""
+    yaws = []
+    for seed in range(40):
+        _, physics = panda.reset(env, seed, 0)
+        for i in range(MAX_BUTTONS):
+            w, _, _, z = physics.model.ptr.body(f"button{i}").quat
+            yaws.append(2.0 * np.arctan2(z, w))
+    yaws = np.array(yaws)
+    assert yaws.min() < -0.9 * np.pi and yaws.max() > 0.9 * np.pi
+    assert 0.15 < np.mean(np.abs(yaws) > 0.75 * np.pi) < 0.35

@@ -1,4 +1,5 @@
-"""slide_block_to_color_target: determinism, variations, success test, push labels, keyframe heuristic."""
+"""slide_block_to_color_target: determinism, variations, the layout's turn, success test, push labels,
+keyframe heuristic."""
 
 from __future__ import annotations
 
@@ -6,8 +7,14 @@ import numpy as np
 import pytest
 
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
-from aloha_gpa.envs.panda.objects import place_free_body
-from aloha_gpa.envs.panda.tasks.slide_block import TARGETS
+from aloha_gpa.envs.panda.objects import place_free_body, rotate_z
+from aloha_gpa.envs.panda.tasks.slide_block import (
+    BLOCK_HALF,
+    SPACING,
+    TARGET_HALF,
+    TARGET_OFFSETS,
+    TARGETS,
+)
 
 TASK = "slide_block_to_color_target"
 
@@ -60,3 +67,73 @@ def test_the_block_stops_with_the_finger(env, panda) -> None:
     assert result.success
     assert np.linalg.norm(physics.body_position("block") - end) < 0.002
     assert env.task.definition.success(physics)
+
+
+def test_the_layout_turns_all_the_way_round_inside_the_cube(env, panda) -> None:
+    """As RLBench's base rotation bounds: the turns drawn over many resets reach near +-180 deg and
+    fill every quadrant; the layout turns as one piece and every square stays inside RVT's cube."""
+    low, high = np.array(SCENE_BOUNDS[:3]), np.array(SCENE_BOUNDS[3:])
+    margin = np.array([TARGET_HALF * np.sqrt(2)] * 2 + [0.0])  # a square's corners at any turn
+    yaws = []
+    for seed in range(300):
+        definition, physics = panda.reset(env, seed, seed % len(TARGETS))
+        yaws.append(definition.yaw)
+        for colour, _ in TARGETS:
+            offset = np.array([*TARGET_OFFSETS[colour], 0.0]) * SPACING
+            expected = definition.start + rotate_z(offset, definition.yaw)
+            centre = physics.body_position(f"target_{colour}")
+            np.testing.assert_allclose(centre[:2], expected[:2], atol=1e-9)
+            assert np.all(centre - margin > low) and np.all(centre + margin < high)
+    assert min(yaws) < -np.pi + 0.05 and max(yaws) > np.pi - 0.05
+    assert np.histogram(yaws, bins=4, range=(-np.pi, np.pi))[0].min() > 50
+
+
+@pytest.mark.parametrize(("quadrant", "variation"), [(0, 1), (1, 2), (2, 3), (3, 0), (0, 3), (2, 1)])
+def test_the_script_succeeds_at_turns_all_round(env, panda, quadrant: int, variation: int) -> None:
+    """The pushes reach and succeed, and PerAct's heuristic finds their keyframes, with the layout
+    turned into each quadrant (each variation at two turns, one- and two-push ones facing back)."""
+    seed = panda.first_seed_turned_into(env, quadrant, variation)
+    panda.assert_heuristic_matches(env, seed, variation)
+
+
+def settle(physics, steps: int = 400) -> None:
+    """Step the physics (the arm holding its home pose) until the block is at rest."""
+    for _ in range(steps):
+        physics.step()
+        if np.abs(physics.data.ptr.joint("block_joint").qvel).max() < 1e-4:
+            return
+    raise AssertionError(f"the block did not come to rest in {steps} steps")
+
+
+def set_block_down(env, panda, offset: np.ndarray, target: str | None = None) -> tuple[bool, np.ndarray]:
+    """Reset a layout turned ~135 deg (variation 3, yellow), set the block on the table at
+    ``offset`` (layout frame) from the centre of ``target`` (default: the named one) and let it
+    settle; the success test then, and the block's settled offset (layout frame)."""
+    panda.reset(env, panda.first_seed_turned_into(env, 3, 3), 3)
+    definition, physics = env.task.definition, env.physics
+    centre = definition.target_centres[target or definition.colour]
+    position = centre + rotate_z(np.array([*offset, 0.0]), definition.yaw)
+    place_free_body(physics, "block", position + [0.0, 0.0, BLOCK_HALF + 0.001], definition.yaw)
+    physics.forward()
+    settle(physics)
+    settled = rotate_z(physics.body_position("block") - centre, -definition.yaw)
+    return definition.success(physics), settled
+
+
+@pytest.mark.parametrize("direction", [(1, 0), (-1, 0), (0, 1), (0, -1)])
+def test_success_needs_the_block_centre_inside_the_square(env, panda, direction) -> None:
+    """Settled on the table with its centre 5 mm outside the square's edge (the block still half
+    over it) the block does not count; 5 mm inside it, it does."""
+    for distance, counts in ((TARGET_HALF + 0.005, False), (TARGET_HALF - 0.005, True)):
+        success, settled = set_block_down(env, panda, distance * np.array(direction))
+        np.testing.assert_allclose(settled[:2], distance * np.array(direction), atol=1e-3)
+        assert settled[2] == pytest.approx(BLOCK_HALF, abs=1e-3)
+        assert success == counts
+
+
+@pytest.mark.parametrize("other", ["green", "blue", "pink"])
+def test_the_block_on_another_colour_does_not_count(env, panda, other: str) -> None:
+    """Settled at the centre of another colour's square the block does not count; on the named
+    (yellow) one it does."""
+    assert not set_block_down(env, panda, np.zeros(2), other)[0]
+    assert set_block_down(env, panda, np.zeros(2))[0]

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES, SCENE_BOUNDS, TABLE_TOP_Z
-from aloha_gpa.envs.panda.objects import place_free_body
+from aloha_gpa.envs.panda.objects import place_free_body, rotate_z
 from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.task import COLORS
 from aloha_gpa.envs.panda.tasks.stack_blocks import (
     BLOCK_HALF,
     BLOCK_SPACING,
     DISTRACTORS,
+    MARKER_HALF,
     STACK_SPACING,
     TARGETS,
 )
@@ -85,3 +86,73 @@ def test_not_successful_while_the_top_block_is_held(env, monkeypatch) -> None:
     physics = env.physics
     assert not result.failure and definition.stacked(physics) == definition.count == 2
     assert physics.grasped_bodies() and not definition.success(physics)
+
+
+SETTLE_STEPS = 300
+"""Physics steps (0.6 s) for blocks set down by a test to come to rest."""
+
+
+def _arrange(env, panda, variation: int, places: dict[str, tuple[float, float, int]]):
+    """Reset, then set ``places`` (block -> (x, y) on the marker's axes, in block sides from its
+    centre, and the level: 0 on the table); every other block moved far off; settle."""
+    definition, physics = panda.reset(env, 3, variation)
+    for index, name in enumerate(TARGETS + DISTRACTORS):
+        if name not in places:  # out of the way: a row along the table's far side
+            far = np.array([0.55, -0.4 + 0.11 * index, TABLE_TOP_Z + BLOCK_HALF])
+            place_free_body(physics, name, far)
+    for name, (x, y, level) in places.items():
+        offset = rotate_z(2 * BLOCK_HALF * np.array([x, y, 0.0]), definition.stack_yaw)
+        position = np.array([*definition.stack, TABLE_TOP_Z + (2 * level + 1) * BLOCK_HALF + 0.001])
+        place_free_body(physics, name, position + offset, definition.stack_yaw)
+    physics.forward()
+    for _ in range(SETTLE_STEPS):
+        physics.step()
+    return definition, physics
+
+
+@pytest.mark.parametrize(
+    ("variation", "places", "counted"),
+    [
+        (
+            2,
+            {
+                TARGETS[0]: (-0.5, -0.5, 0),
+                TARGETS[1]: (0.5, -0.5, 0),
+                TARGETS[2]: (-0.5, 0.5, 0),
+                TARGETS[3]: (0.5, 0.5, 0),
+            },
+            1,
+        ),  # 2x2 flat on the marker: no stack
+        (0, {TARGETS[0]: (-0.5, 0.0, 0), TARGETS[1]: (0.5, 0.0, 0)}, 1),  # side by side
+        (0, {TARGETS[0]: (0.0, 0.0, 0), TARGETS[1]: (0.0, 0.0, 1)}, 2),  # a stack of 2
+        (0, {TARGETS[0]: (0.0, 0.0, 0), TARGETS[1]: (0.6, 0.0, 1)}, 1),  # overhanging over half a block
+        (1, {TARGETS[0]: (0.0, 0.0, 0), DISTRACTORS[0]: (0.0, 0.0, 1), TARGETS[1]: (0.0, 0.0, 2)}, 2),
+        (1, {TARGETS[0]: (0.0, 0.0, 0), TARGETS[1]: (0.0, 0.0, 1), TARGETS[2]: (0.0, 0.0, 2)}, 3),
+    ],
+)
+def test_only_a_stack_counts(env, panda, variation: int, places: dict, counted: int) -> None:
+    """Settled states: blocks flat on the marker (RLBench's sensor would count them) or overhanging
+    count once; a stack counts its target blocks, through a distractor level too."""
+    definition, physics = _arrange(env, panda, variation, places)
+    assert definition.stacked(physics) == counted
+    assert definition.success(physics) == (counted >= definition.count)
+
+
+def test_a_stack_beside_the_marker_does_not_count(env, panda) -> None:
+    """Two target blocks stacked just off the marker (centres outside its square) are no stack."""
+    side = (MARKER_HALF + BLOCK_HALF) / (2 * BLOCK_HALF)
+    definition, physics = _arrange(env, panda, 0, {TARGETS[0]: (side, 0.0, 0), TARGETS[1]: (side, 0.0, 1)})
+    assert definition.stacked(physics) == 0 and not definition.success(physics)
+
+
+def test_marker_and_blocks_turn_the_whole_circle(env, panda) -> None:
+    """The marker and every block are turned uniformly in +-180 deg (RLBench's base and spawn turns)."""
+    marker, blocks = [], []
+    for seed in range(30):
+        definition, physics = panda.reset(env, seed, 0)
+        marker.append(definition.stack_yaw)
+        for name in TARGETS + DISTRACTORS:
+            w, _, _, z = physics.body_quaternion(name)
+            blocks.append(2.0 * np.arctan2(z, w))
+    for yaws in (np.array(marker), np.array(blocks)):
+        assert yaws.min() < -0.8 * np.pi and yaws.max() > 0.8 * np.pi

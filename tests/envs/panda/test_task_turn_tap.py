@@ -31,8 +31,35 @@ def test_every_variation_builds_and_is_described(env, panda) -> None:
         assert np.all(tap >= low) and np.all(tap <= high)
     left, right = (grasp - env.physics.body_position("tap") for grasp in grasps)
     yaw = env.task.definition.yaw
-    across = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # the tap's +y: the robot's left
+    across = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # the tap's own +y: its left handle's side
     assert left @ across > 0.05 and right @ across < -0.05
+
+
+def test_tap_turns_the_whole_circle_and_left_names_its_own_handle(env, panda) -> None:
+    """The tap's yaw is uniform in +-180 deg (RLBench's base rotation), so its left handle is on the
+    robot's right in some episodes; the script still grasps and turns the tap's own left handle."""
+    yaws, robot_right = [], []
+    for seed in range(40):
+        definition, physics = panda.reset(env, seed, 0)
+        yaws.append(definition.yaw)
+        robot_right.append(physics.body_position("tap_left")[1] < physics.body_position("tap")[1])
+    yaws = np.array(yaws)
+    assert yaws.min() < -0.8 * np.pi and yaws.max() > 0.8 * np.pi
+    assert 0.25 < np.mean(robot_right) < 0.75
+    seed = robot_right.index(True)
+    result, _ = panda.record(env, seed, 0)
+    assert result.success and abs(env.physics.joint_value("tap_left_joint")) > 1.57
+
+
+def test_turns_short_of_a_quarter_turn_do_not_count(env, panda) -> None:
+    """Settled states: the named handle turned 70 deg (either way) is no success, 95 deg is."""
+    definition, physics = panda.reset(env, 2, 1)
+    for angle, counts in ((np.deg2rad(70), False), (-np.deg2rad(70), False), (np.deg2rad(95), True)):
+        panda.set_joint(env, "tap_right_joint", angle)
+        for _ in range(100):
+            physics.step()
+        assert abs(physics.joint_value("tap_right_joint") - angle) < 0.01  # the damped hinge stays
+        assert definition.success(physics) is counts
 
 
 @pytest.mark.parametrize(("seed", "variation"), [(0, 0), (1, 1)])

@@ -75,11 +75,12 @@ SUCCESS = {
     "open_drawer": "the named drawer's slide joint moved over 0.15 m (RLBench's JointCondition)",
     "slide_block_to_color_target": "the block's centre inside the named colour's target square",
     "push_buttons": "the named buttons pressed in the given order (each over 1 mm, the PerAct/RVT fork's)",
-    "stack_blocks": "at least N target-colour blocks in the stack region, and nothing grasped",
-    "close_jar": "the lid's centre within 5 cm above the target jar's top and 2 cm of its axis "
-    "(the PerAct/RVT fork: no NothingGrasped)",
+    "stack_blocks": "a stack of at least N target-colour blocks on the marker (each resting on the level "
+    "below, within half a block of it), and nothing grasped",
+    "close_jar": "the lid's centre within 5 cm above the target jar's top and 2 cm of its axis, "
+    "and nothing grasped",
     "meat_off_grill": "the named meat in the side region, and nothing grasped",
     "turn_tap": "the named handle's hinge turned over 1.57 rad either way (RLBench's JointCondition)",
-    "insert_onto_square_peg": "the square ring around the target-colour peg, below its top",
+    "insert_onto_square_peg": "the square ring around the target-colour peg, in its lower half, and released",
 }
 """Each task's success condition in words (for the README's table and the suite's stages)."""

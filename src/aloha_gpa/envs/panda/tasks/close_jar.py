@@ -2,10 +2,15 @@
 
 RLBench's ``close_jar`` (20 variations: the target jar's colour, ``colors[variation]``; the other
 jar gets one of the 19 other colours, drawn per episode; as in RLBench the target is jar
-``variation % 2``). Success, as the PerAct/RVT fork's: the lid inside a region up to 5 cm above the
-target jar's top (its centre within 2 cm of the jar's axis); the fork dropped stepjam master's
-NothingGrasped. There is no thread: the lid is a free short cylinder that rests on the jar's neck.
-Each jar is a fixed solid cylinder with a narrower neck; the jars and the lid are spawned apart.
+``variation % 2``). Success, as stepjam's master and the PerAct fork (``MohitShridhar/RLBench``,
+branch ``peract``): the lid inside a region up to 5 cm above the target jar's top (its centre within
+2 cm of the jar's axis), and nothing grasped. The RLBench commit RVT pins
+(``buttomnutstoast/RLBench@587a6a0e``) drops ``NothingGrasped``, so a lid held above the jar counts
+there; not here. There is no thread: the lid is a free short cylinder that rests on the jar's neck.
+Each jar is a fixed solid cylinder with a narrower neck; the jars and the lid are spawned apart,
+each uniformly in the spawn area. RLBench turns the task base +-108 deg (``0.6 pi``) before it spawns
+the jars in their boundary; jars and lid are round and placed independently here, so a turn of
+their layout would add nothing the placement does not already draw.
 """
 
 from __future__ import annotations
@@ -41,8 +46,8 @@ class CloseJar(TaskDefinition):
     name = "close_jar"
     variation_count = 20
     success_variant = (
-        "the PerAct/RVT fork's: the lid inside the sensor 5 cm above the target jar "
-        "(the fork removed stepjam master's NothingGrasped)"
+        "stepjam master's and the PerAct fork's: the lid inside the sensor 5 cm above the target jar, "
+        "and NothingGrasped (RVT's pinned commit drops NothingGrasped)"
     )
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
@@ -88,7 +93,8 @@ class CloseJar(TaskDefinition):
     def success(self, physics: PandaPhysics) -> bool:
         offset = physics.body_position("lid") - physics.body_position(self.target)
         height = offset[2] - (JAR_TOP - TABLE_TOP_Z)
-        return bool(np.linalg.norm(offset[:2]) < SUCCESS_RADIUS and 0.0 < height < SUCCESS_HEIGHT)
+        inside = np.linalg.norm(offset[:2]) < SUCCESS_RADIUS and 0.0 < height < SUCCESS_HEIGHT
+        return bool(inside and physics.nothing_grasped())
 
     def waypoints(self, physics: PandaPhysics) -> list[Waypoint]:
         lid = physics.body_position("lid")

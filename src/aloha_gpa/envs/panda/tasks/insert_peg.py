@@ -3,9 +3,18 @@
 RLBench's ``insert_onto_square_peg`` (20 variations: the target peg's colour, ``colors[variation]``).
 As in RLBench, which of the three pegs is the target is drawn per episode, and the other two get two
 different colours drawn from the other 19. Three fixed square pegs stand in a row on a base; the
-ring is one free body of four boxes, its hole 6 mm wider than a peg (3 mm a side). Success, as
-RLBench's four detectors around the chosen pillar (both forks): the ring's centre inside the
-target peg's footprint and below its top, i.e. the ring around the peg.
+ring is one free body of four boxes, its hole 6 mm wider than a peg (3 mm a side). The base is
+turned uniformly in +-180 deg (RLBench's default base rotation; the task does not narrow it) and
+the ring turned +-180 deg (its spawn boundary's default).
+
+Success: the ring around the target peg and resting down it, released. Its centre inside the
+target peg's footprint (the hole leaves 3 mm a side) and in the peg's lower half, and nothing
+grasped. RLBench's condition is the ring detected by all four ``success_detector`` sensors around
+the chosen pillar (both forks), without ``NothingGrasped``; the sensors' volumes live in its binary
+scene file (``insert_onto_square_peg.ttm``), not in the task code, so how far down they require is
+not known here. Without a depth rule a held ring would count the moment its centre passes the peg's
+top, with 1.8 cm of the 5 cm peg inside it; this rule asks what RLBench's other placing tasks ask
+(released) and a ring down the peg (on the base, or within half the peg of it).
 
 Script: above the ring, grasp it across its outer faces (yaw aligned with it; the fingers stay
 outside the ring, so the hole is free for the peg all the way down), lift, above the target peg
@@ -46,7 +55,6 @@ INSERTED = 0.005
 """m: the ring's bottom above the base when it is released around the peg."""
 SPAWN_X, SPAWN_Y = (0.06, 0.36), (-0.3, 0.3)
 BASE_LOW, BASE_HIGH = np.array([0.12, -0.12]), np.array([0.3, 0.12])
-BASE_YAW = 0.4
 RING_DISTANCE = 0.11
 """m: the ring's centre at least this far outside the base (the open fingers and the 21 cm wide
 hand clear the pegs while grasping)."""
@@ -108,7 +116,7 @@ class InsertOntoSquarePeg(TaskDefinition):
         for name in PEGS:
             set_color(physics, (name,), COLORS[variation if name == self.target else int(next(colours))][1])
         self.base_centre = random.uniform(BASE_LOW, BASE_HIGH)
-        self.base_yaw = random.uniform(-BASE_YAW, BASE_YAW)
+        self.base_yaw = random.uniform(-np.pi, np.pi)
         place_body(physics, "peg_base", np.array([*self.base_centre, TABLE_TOP_Z]), self.base_yaw)
         (ring,) = spawn_points(
             random,
@@ -137,7 +145,8 @@ class InsertOntoSquarePeg(TaskDefinition):
     def success(self, physics: PandaPhysics) -> bool:
         ring = physics.body_position("ring")
         offset = rotate_z(np.array([*(ring[:2] - self.peg_position(self.target)), 0.0]), -self.base_yaw)
-        return bool(np.all(np.abs(offset[:2]) < PEG_HALF) and ring[2] < PEG_TOP)
+        down = ring[2] < BASE_TOP + PEG_HEIGHT / 2
+        return bool(np.all(np.abs(offset[:2]) < PEG_HALF) and down and physics.nothing_grasped())
 
     def waypoints(self, physics: PandaPhysics) -> list[Waypoint]:
         ring = physics.body_position("ring")

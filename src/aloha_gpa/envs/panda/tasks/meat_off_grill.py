@@ -2,7 +2,15 @@
 
 RLBench's ``meat_off_grill`` (2 variations: chicken, steak). Success, as RLBench's: the named
 meat lies in the side region, and nothing is grasped. The grill is a box with two bars; the
-chicken a capsule, the steak a flat box; the grill's place and turn are drawn per episode.
+chicken a capsule, the steak a flat box.
+
+The layout (grill, meats and side region) turns as RLBench's: ``meat_off_grill`` keeps
+``Task.base_rotation_bounds``, which turn the whole task uniformly within +-180 deg about z. Here
+it turns about ``PIVOT``, midway between the farther meat and the side region, placed per episode
+in ``PIVOT_X`` x ``PIVOT_Y``: every grasp and place then stays within 15 cm of a point 45-61 cm
+from the robot's base, which the top-down hand reaches at every turn (the range has 2 cm to spare
+on each side), and the grill and the region stay inside RVT's cube. The grasp's yaw is folded mod
+pi towards the wrist's middle (:func:`_wrist_yaw`), so joint 7 never nears its limits.
 """
 
 from __future__ import annotations
@@ -10,7 +18,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
+from aloha_gpa.envs.panda.constants import BASE_POSITION, TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
 from aloha_gpa.envs.panda.objects import BOX, CAPSULE, place_body, place_free_body, rotate_z
 from aloha_gpa.envs.panda.physics import PandaPhysics
@@ -23,6 +31,11 @@ MEAT_OFFSETS = {"chicken": np.array([0.0, 0.045, 0.0]), "steak": np.array([0.0, 
 SIDE_OFFSET = np.array([0.0, -0.25, 0.0])
 """The side region's centre relative to the grill, in the grill's frame."""
 SIDE_HALF = (0.09, 0.07)
+PIVOT = (MEAT_OFFSETS["chicken"] + SIDE_OFFSET) / 2
+"""The layout's pivot relative to the grill, in the grill's frame: midway between the farther meat
+(the chicken) and the side region's centre, which keeps every grasp and place within 15 cm of it."""
+PIVOT_X, PIVOT_Y, MAX_YAW = (0.15, 0.3), (-0.08, 0.08), np.pi
+"""The pivot's place (x, y ranges, m) and the layout's turn about it (rad), drawn per episode."""
 CHICKEN_RADIUS, CHICKEN_HALF_LENGTH = 0.018, 0.035
 STEAK_HALF = (0.04, 0.028, 0.012)
 
@@ -75,8 +88,9 @@ class MeatOffGrill(TaskDefinition):
 
     def initialize(self, physics: PandaPhysics, random: np.random.RandomState, variation: int) -> None:
         self.meat = MEATS[variation]
-        centre = np.array([random.uniform(0.15, 0.3), random.uniform(0.0, 0.15), TABLE_TOP_Z])
-        self.yaw = random.uniform(-0.4, 0.4)
+        pivot = np.array([random.uniform(*PIVOT_X), random.uniform(*PIVOT_Y), TABLE_TOP_Z])
+        self.yaw = random.uniform(-MAX_YAW, MAX_YAW)
+        centre = pivot - rotate_z(PIVOT, self.yaw)
         place_body(physics, "grill", centre, self.yaw)
         self.side_centre = centre + rotate_z(SIDE_OFFSET, self.yaw)
         place_body(physics, "grill_side", self.side_centre, self.yaw)
@@ -101,7 +115,7 @@ class MeatOffGrill(TaskDefinition):
 
     def waypoints(self, physics: PandaPhysics) -> list[Waypoint]:
         meat = physics.body_position(self.meat)
-        grasp_quat = top_down_quaternion(self.yaw)  # the fingers close across the meat (grill y)
+        grasp_quat = top_down_quaternion(_wrist_yaw(self.yaw, (meat + self.side_centre) / 2))
         place = self.side_centre + np.array([0.0, 0.0, meat[2] - TABLE_TOP_Z + 0.01])
         above = np.array([0.0, 0.0, 0.12])
         return [
@@ -112,3 +126,14 @@ class MeatOffGrill(TaskDefinition):
             Waypoint(place, grasp_quat, True, True),
             Waypoint(place + above, grasp_quat, True, True),
         ]
+
+
+def _wrist_yaw(yaw: float, middle: np.ndarray) -> float:
+    """The top-down yaw equal to ``yaw`` mod pi (the fingers close across the grill's y either way:
+    the gripper and both meats are symmetric) nearest the bearing of ``middle`` from the base.
+
+    For a top-down hand joint 7 is about the bearing minus the yaw, so this keeps it within
+    +-pi/2 of its middle, far from its +-2.9 rad limits, from the grasp to the place.
+    """
+    bearing = np.arctan2(middle[1] - BASE_POSITION[1], middle[0] - BASE_POSITION[0])
+    return float(bearing + (yaw - bearing + np.pi / 2) % np.pi - np.pi / 2)

@@ -3,10 +3,11 @@
 RLBench's ``push_buttons`` (50 variations). Each of the three buttons is a square base on the table
 (coloured per episode: "the button with the maroon base") and a round red cap on a vertical slide
 joint with a spring (stiffness, damping; gravity-compensated so it rests exactly at 0); the buttons'
-places and turns are drawn per episode, at least 12 cm apart.
+places are drawn per episode, at least 12 cm apart, each button turned uniformly in +-180 deg (RLBench
+turns the whole task base +-180 deg and spawns each button turned +-180 deg in it).
 
 Variations, as RLBench's task computes them: its colour list is RLBench's 20 colours without red and
-lime (the caps are red and turn lime when pressed), 18 colours; ``PERMUTATIONS`` lists the ordered
+lime, 18 colours; ``PERMUTATIONS`` lists the ordered
 colour triples in ``itertools.permutations`` order, and variation ``v`` presses the first
 ``1 + v % 3`` colours of triple ``v // 3``. So the 50 variations use triples 0..16: every one starts
 with maroon; triples 0..15 are (maroon, green, X) for X = blue, navy, ..., white in list order, and 16
@@ -18,8 +19,10 @@ button: a button counts as pressed while its joint is more than ``PRESS_THRESHOL
 PerAct/RVT fork's; stepjam's master uses 3 mm) from its rest, and :meth:`success` keeps a pointer to
 the next named button, which moves on only while that button is pressed (checked after every step),
 and once past the last button stays there. Pressing a named button out of turn does not count (it
-must be pressed again in turn); pressing a distractor is ignored. Also as RLBench's task, a pressed
-button's cap turns lime and stays lime for the episode.
+must be pressed again in turn); pressing a distractor is ignored. Caps keep their red when pressed:
+RLBench's ``step()`` would turn a cap green only once its condition returns ``(True, True)``, but
+``JointCondition.condition_met`` always returns ``(met, False)`` (all three RLBench versions), so its
+policies never see which buttons they have pressed, and neither do ours.
 
 Script, per named button (RLBench's waypoint0/1, repeated): 8 cm above the cap (collision-aware),
 down until the fingertips press the cap 5 mm (ignore_collisions), back up (ignore_collisions).
@@ -43,7 +46,7 @@ BUTTON_COLORS = tuple((name, rgb) for name, rgb in COLORS if name not in ("red",
 PERMUTATIONS = tuple(itertools.permutations(range(len(BUTTON_COLORS)), 3))
 """Ordered colour triples (indices into ``BUTTON_COLORS``), in RLBench's order."""
 MAX_BUTTONS = 3
-UNPRESSED_RGB, PRESSED_RGB = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
+CAP_RGB = (1.0, 0.0, 0.0)
 BASE_HALF = (0.035, 0.035, 0.0125)
 CAP_RADIUS, CAP_HALF_HEIGHT = 0.02, 0.01
 CAP_REST_Z = 2 * BASE_HALF[2]
@@ -91,7 +94,7 @@ class PushButtons(TaskDefinition):
                 type=CYLINDER,
                 size=[CAP_RADIUS, CAP_HALF_HEIGHT, 0],
                 mass=0.02,
-                rgba=[*UNPRESSED_RGB, 1.0],
+                rgba=[*CAP_RGB, 1.0],
             )
             # the cap's lower half sits in its base, and MuJoCo's parent-child filter skips bodies
             # welded to the world: exclude the pair explicitly
@@ -103,15 +106,12 @@ class PushButtons(TaskDefinition):
         extra = random.choice(len(spare), size=MAX_BUTTONS - len(self.colours), replace=False)
         names = list(self.colours) + [BUTTON_COLORS[spare[k]][0] for k in extra]
         for i, point in enumerate(spawn_points(random, MAX_BUTTONS, SPAWN_X, SPAWN_Y, MIN_DISTANCE)):
-            place_body(
-                physics, f"button{i}", np.array([*point, TABLE_TOP_Z]), random.uniform(-np.pi / 4, np.pi / 4)
-            )
+            place_body(physics, f"button{i}", np.array([*point, TABLE_TOP_Z]), random.uniform(-np.pi, np.pi))
             physics.data.qpos[physics.model.ptr.joint(f"button{i}_joint").qposadr[0]] = 0.0
             set_color(physics, [f"button{i}_base"], dict(BUTTON_COLORS)[names[i]])
-            set_color(physics, [f"button{i}_cap"], UNPRESSED_RGB)
+            set_color(physics, [f"button{i}_cap"], CAP_RGB)
         self.button_colours = tuple(names)
         self.next_button = 0
-        self.lit = [False] * MAX_BUTTONS
 
     def descriptions(self, variation: int) -> tuple[str, ...]:
         first, *rest = variation_colours(variation)
@@ -126,10 +126,6 @@ class PushButtons(TaskDefinition):
 
     def success(self, physics: PandaPhysics) -> bool:
         pressed = self.pressed(physics)
-        for i in range(MAX_BUTTONS):
-            if pressed[i] and not self.lit[i]:  # RLBench's step(): a pressed cap turns lime
-                set_color(physics, [f"button{i}_cap"], PRESSED_RGB)
-                self.lit[i] = True
         while self.next_button < len(self.colours) and pressed[self.next_button]:
             self.next_button += 1
         return self.next_button == len(self.colours)

@@ -4,22 +4,32 @@ RLBench's ``slide_block_to_color_target`` of the PerAct/RVT fork (4 variations: 
 pink or yellow target; the task is not in stepjam's master). Success, as the fork's
 ``DetectedCondition(block, success<i>)``: the block's centre inside the named target square (and the
 block on the table). A free 5.5 cm box block and four flat, collision-free 9 cm target squares at
-fixed places around it in the layout's frame (x ahead, y left); the block's place and the layout's
-turn are drawn per episode:
+fixed places around it in the layout's frame (x ahead, y left):
 
 - green (12 cm ahead) and pink (12 cm to the left): one straight push, 2 waypoints (behind the block,
   the push), as the fork's paths for these two;
 - blue (ahead-right) and yellow (ahead-left): a push ahead onto green's place, then a rise clear of
   the block, around to its side (the planner's detour) and a second push sideways: 5 waypoints.
 
-"pink" is not one of RLBench's 20 colours (the fork colours its square in the scene file): it is
-(1.0, 0.75, 0.8) here.
+The layout turns as RLBench's: its ``Task.base_rotation_bounds`` (not overridden by the fork) turn
+the whole task uniformly within +-180 deg about z. Here it turns about ``PIVOT``, the middle of
+every TCP position of the pushes, placed per episode in ``PIVOT_X`` x ``PIVOT_Y``: every push then
+stays within 14 cm of a point 45-61 cm from the robot's base, which the top-down hand reaches at
+every turn (the range has 2 cm to spare on each side), and the squares stay inside RVT's cube.
+
+"pink" is not one of RLBench's 20 colours (the fork colours its square in the scene file, which
+cannot be read). Light pink (1.0, 0.75, 0.8) renders pure white (255, 255, 255) in both shoulder
+cameras and the wrist camera: the scene's lights and the headlight add up to about 1.4x a colour
+facing up, which saturates every channel. (1.0, 0.3, 0.5) renders as hot pink (about 255, 110-125,
+175-195) in the shoulder cameras, (255, 85, 145) in the front one and (255, 130-160, 195-230) in the
+wrist one: pink in all four, and at least 150 RGB units from the red block, 190 from the other
+targets and 80 from the tan table (hue about 330 deg against the table's 30 deg).
 
 Pushes run at the motion layer's speeds, which keep every joint under its damping-limited speed
 (see ``motion.MAX_JOINT_SPEED``), so the fingertips stay on their line a centimetre above the table
-and the block stops with the finger. Block-table friction is 0.3 (an explicit contact pair),
-block-finger friction 0.05 (the block geom's priority): the block slides without tipping. It ends
-within 2.5 cm of the target's centre (the squares are 9 cm).
+and the block stops with the finger. The block's friction is 0.3 against everything (its geom's
+priority sets it in each of its contacts, against the table's 1): the block slides without tipping.
+It ends within 2.5 cm of the target's centre (the squares are 9 cm).
 """
 
 from __future__ import annotations
@@ -36,10 +46,11 @@ from aloha_gpa.envs.panda.task import TaskDefinition, top_down_quaternion
 TARGETS = (
     ("green", (0.0, 0.5, 0.0)),
     ("blue", (0.0, 0.0, 1.0)),
-    ("pink", (1.0, 0.75, 0.8)),
+    ("pink", (1.0, 0.3, 0.5)),
     ("yellow", (1.0, 1.0, 0.0)),
 )
-"""The variations' target colours, in the fork's order (green and blue as RLBench's COLORS)."""
+"""The variations' target colours, in the fork's order (green, blue and yellow as RLBench's COLORS;
+pink chosen to render as pink, see above)."""
 SPACING = 0.12
 """m: how far each push moves the block (the distance between neighbouring target centres)."""
 TARGET_OFFSETS = {"green": (1, 0), "blue": (1, -1), "pink": (0, 1), "yellow": (1, 1)}
@@ -51,14 +62,10 @@ PUSHES = {
     "yellow": ((1, 0), (0, 1)),
 }
 """The push directions (layout frame) that bring the block onto each target, ``SPACING`` each."""
-START_X, START_Y, MAX_YAW = (0.15, 0.24), (-0.1, 0.1), 0.4
-"""The block's start (x, y ranges, m) and the layout's turn (rad), drawn per episode."""
 BLOCK_HALF = 0.0275
 BLOCK_MASS = 0.1
 BLOCK_FRICTION = 0.3
-"""Block-table sliding friction (the table's own is 1)."""
-FINGER_FRICTION = 0.05
-"""The block's friction against everything else (the fingers)."""
+"""The block's sliding friction against the table and the fingers (the table's own is 1)."""
 TARGET_HALF = 0.045
 PUSH_HEIGHT = 0.02
 """m: the TCP's height above the table while pushing (the closed fingertips ~1 cm above it)."""
@@ -68,6 +75,14 @@ APPROACH_GAP = 0.04
 """m: the gap between the fingers and the block before a push."""
 LIFT = 0.075
 """m: how far the fingers rise after a push to clear the block (its top is 5.5 cm up)."""
+APPROACH = BLOCK_HALF + FINGER_REACH + APPROACH_GAP
+"""m: from the block's centre back to the TCP before a push."""
+PIVOT = np.array([(SPACING - APPROACH) / 2, 0.0, 0.0])
+"""The layout's pivot relative to the block's start, in the layout's frame: the middle of the box
+round every TCP position of the pushes (x from -``APPROACH`` to ``SPACING``, y within
++-``APPROACH``), which keeps them within 14 cm of it at every turn."""
+PIVOT_X, PIVOT_Y, MAX_YAW = (0.15, 0.3), (-0.1, 0.1), np.pi
+"""The pivot's place (x, y ranges, m) and the layout's turn about it (rad), drawn per episode."""
 
 
 class SlideBlockToColorTarget(TaskDefinition):
@@ -102,9 +117,9 @@ class SlideBlockToColorTarget(TaskDefinition):
 
     def initialize(self, physics: PandaPhysics, random: np.random.RandomState, variation: int) -> None:
         self.colour = TARGETS[variation][0]
-        x, y = random.uniform(*START_X), random.uniform(*START_Y)
-        self.start = np.array([x, y, TABLE_TOP_Z + BLOCK_HALF])
+        x, y = random.uniform(*PIVOT_X), random.uniform(*PIVOT_Y)
         self.yaw = random.uniform(-MAX_YAW, MAX_YAW)
+        self.start = np.array([x, y, TABLE_TOP_Z + BLOCK_HALF]) - rotate_z(PIVOT, self.yaw)
         place_free_body(physics, "block", self.start, self.yaw)
         self.target_centres = {}
         for colour, _ in TARGETS:
@@ -139,7 +154,7 @@ class SlideBlockToColorTarget(TaskDefinition):
             if script:  # after a push: rise clear of the block; the planner goes around to its side
                 last = script[-1]
                 script.append(Waypoint(last.position + [0.0, 0.0, LIFT], last.quaternion, False, True))
-            approach = behind - push * APPROACH_GAP
+            approach = block - push * APPROACH
             script.append(Waypoint(approach, top_down_quaternion(square_on), False, False))
             script.append(Waypoint(behind + push * SPACING, top_down_quaternion(square_on), False, True))
             block = block + push * SPACING

@@ -4,9 +4,18 @@ RLBench's ``stack_blocks`` (60 variations). As RLBench maps the index: colour ``
 and N = ``2 + v % 3`` blocks to stack (v = 0: 2 red, 1: 3 red, 2: 4 red, 3: 2 maroon, ...). Eight
 free 5 cm cubes: 4 in the target colour and 4 distractors; as in RLBench (whose distractor loop
 indexes its two drawn colours with ``i // 4``) all 4 distractors share one colour drawn per episode
-from the other 19. A flat marker without collision shows the stack region. Success, as RLBench's
-(both forks): at least N target-colour blocks with their centres over the marker, and nothing
-grasped. Blocks and marker are spawned apart, each block turned at random about z.
+from the other 19. A flat marker without collision shows the stack region. Blocks and marker are
+spawned apart, each block and the marker turned uniformly in +-180 deg (RLBench turns the whole
+task base +-180 deg and spawns every block turned +-180 deg in it; the marker is square, so its
+turn is seen modulo 90 deg).
+
+Success: a stack of at least N target-colour blocks on the marker, and nothing grasped. A stack is
+a tower of blocks (any colour) rising from the table over the marker, each block resting on the
+level below (its centre one block higher, within ``REST_TOLERANCE``) and its centre within half a
+block of the one beneath and over the marker; the target blocks in the tower are counted. RLBench
+counts target blocks inside a proximity-sensor volume over the marker (``DetectedSeveralCondition``
+plus ``NothingGrasped``, both forks), which also counts four blocks flat in a square on the marker
+or two side by side; this rule is stricter than any sensor volume could be: only a stack counts.
 
 Script per block, 6 keyframes (6 N + 1 in all: 25 for N = 4): above the block (yaw aligned with
 it), grasp (close), lift, straight down onto the stack's next level, turned square with the marker
@@ -29,6 +38,7 @@ from aloha_gpa.envs.panda.objects import (
     add_free_box,
     place_body,
     place_free_body,
+    rotate_z,
     set_color,
     spawn_points,
 )
@@ -41,8 +51,9 @@ TARGETS = tuple(f"target_block{i}" for i in range(4))
 DISTRACTORS = tuple(f"distractor_block{i}" for i in range(4))
 BLOCK_HALF = 0.025
 MARKER_HALF = 0.04
-"""The stack region's half side: a block counts when its centre is over the marker."""
-REGION_HEIGHT = 0.3
+"""The stack region's half side: a stacked block's centre is over the marker."""
+REST_TOLERANCE = 0.01
+"""m: a block rests on the level below when its centre is one block (5 cm) higher, within this."""
 SPAWN_X, SPAWN_Y = (0.06, 0.36), (-0.32, 0.32)
 STACK_X, STACK_Y = (0.05, 0.3), (-0.2, 0.2)
 """The marker stays nearer the robot: the top of a 4-block stack must be reachable from above."""
@@ -129,7 +140,8 @@ class StackBlocks(TaskDefinition):
             positions = dict(zip(TARGETS + DISTRACTORS, blocks, strict=True))
             if max(lift for _, lift in self.plan(positions)) <= MAX_LIFT:
                 break
-        place_body(physics, "stack_region", np.array([*self.stack, TABLE_TOP_Z]))
+        self.stack_yaw = random.uniform(-np.pi, np.pi)
+        place_body(physics, "stack_region", np.array([*self.stack, TABLE_TOP_Z]), self.stack_yaw)
         for name, point in zip(TARGETS + DISTRACTORS, blocks, strict=True):
             place_free_body(
                 physics, name, np.array([*point, TABLE_TOP_Z + BLOCK_HALF]), random.uniform(-np.pi, np.pi)
@@ -148,12 +160,26 @@ class StackBlocks(TaskDefinition):
         )
 
     def stacked(self, physics: PandaPhysics) -> int:
-        """How many target blocks have their centres in the stack region."""
-        count = 0
-        for name in TARGETS:
-            offset = physics.body_position(name) - np.array([*self.stack, TABLE_TOP_Z])
-            count += bool(np.all(np.abs(offset[:2]) < MARKER_HALF) and offset[2] < REGION_HEIGHT)
-        return count
+        """How many target blocks the tallest tower on the marker holds (module docstring)."""
+        blocks = {name: physics.body_position(name) for name in TARGETS + DISTRACTORS}
+        on_marker = {
+            name: position
+            for name, position in blocks.items()
+            if np.all(np.abs(rotate_z(position - [*self.stack, 0.0], -self.stack_yaw)[:2]) < MARKER_HALF)
+        }
+
+        def tower(below: np.ndarray | None) -> int:
+            """The most target blocks in a tower standing on ``below`` (``None``: the table)."""
+            best = 0
+            for name, position in on_marker.items():
+                base = TABLE_TOP_Z - BLOCK_HALF if below is None else below[2]
+                rests = abs(position[2] - base - 2 * BLOCK_HALF) < REST_TOLERANCE
+                centred = below is None or np.linalg.norm(position[:2] - below[:2]) < BLOCK_HALF
+                if rests and centred:
+                    best = max(best, (name in TARGETS) + tower(position))
+            return best
+
+        return tower(None)
 
     def success(self, physics: PandaPhysics) -> bool:
         return bool(self.stacked(physics) >= self.count and physics.nothing_grasped())
@@ -182,7 +208,7 @@ class StackBlocks(TaskDefinition):
             block_yaw = 2.0 * np.arctan2(physics.body_quaternion(name)[3], physics.body_quaternion(name)[0])
             yaw = nearest_yaw(block_yaw, yaw, np.pi / 2)  # the block's faces, the turn nearest the last
             grasp = top_down_quaternion(yaw)
-            yaw = nearest_yaw(0.0, yaw, np.pi / 2)  # square with the marker, the turn nearest the grasp
+            yaw = nearest_yaw(self.stack_yaw, yaw, np.pi / 2)  # square with the marker, nearest the grasp
             aligned = top_down_quaternion(yaw)
             place = np.array([*self.stack, TABLE_TOP_Z + (2 * level + 1) * BLOCK_HALF + DROP])
             waypoints += [

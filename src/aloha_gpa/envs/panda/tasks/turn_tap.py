@@ -4,8 +4,10 @@ RLBench's ``turn_tap`` (2 variations: left, right). Success, as RLBench's ``Join
 named handle's hinge turned more than 1.57 rad from where it started (either way). The tap is a
 fixed base with a spout and two lever handles on vertical hinges, damped so they stay where
 turned (no friction loss: its stick-slip under the turning hand stalls the arm at the control
-steps, which PerAct's heuristic reads as stops). The tap's place and yaw are drawn per episode
-(+-45 deg, so that the left handle stays on the robot's left; RLBench turns the base freely).
+steps, which PerAct's heuristic reads as stops). The tap's place is drawn per episode and its yaw
+uniformly in +-180 deg, as RLBench's default base rotation (the task does not narrow it). So, as in
+RLBench, "left" and "right" name the tap's own handles (left: +y in the tap's frame, the robot's
+left when the tap faces it), which can end up on the robot's right.
 
 The script grasps the lever from above, turns the hand about the hinge axis through 105 deg in
 three steps (outwards, away from the spout), releases and lifts. The lever is symmetric under a
@@ -40,7 +42,7 @@ TURN_STEPS = 3
 TURNED = 1.57
 """rad: RLBench's JointCondition on the handle's hinge."""
 ABOVE = np.array([0.0, 0.0, 0.1])
-YAW_RANGE = np.pi / 4
+YAW_RANGE = np.pi
 TAP_RGBA = (0.75, 0.75, 0.78, 1.0)
 LEVER_RGBA = (0.3, 0.3, 0.33, 1.0)
 
