@@ -47,29 +47,61 @@ def made_episode(length: int, keyframes: list[int], image_steps: list[int]) -> K
     )
 
 
+def rvt_replay_pairs(length: int, keyframes: list[int], every: int = 10) -> Counter:
+    """RVT's ``fill_replay`` loop as its code reads (``rvt/utils/dataset.py``): every ``every``-th
+    start frame ``i`` skips the keyframes at or before it, then ``_add_keypoints_to_replay`` adds
+    (obs -> keyframe k) for k from there on, with ``obs = obs_tp1`` after each."""
+    pairs: Counter = Counter()
+    next_keypoint = 0
+    for i in range(length - 1):
+        if i % every != 0:
+            continue
+        while next_keypoint < len(keyframes) and i >= keyframes[next_keypoint]:
+            next_keypoint += 1
+        if next_keypoint == len(keyframes):
+            break
+        observation = i
+        for k in range(next_keypoint, len(keyframes)):
+            pairs[(observation, k)] += 1
+            observation = keyframes[k]
+    return pairs
+
+
 def test_pairs_of_a_made_episode():
-    """Frame 0, keyframes and every 10th frame with images, each with every later keyframe."""
+    """Chains from every 10th frame: each input with its next keyframe only; a keyframe's pair once per
+    chain through it; a start frame without images (10) adds no pair of its own."""
     episode = made_episode(35, [7, 15, 34], [0, 7, 15, 20, 25, 30, 34])  # no images at frame 10
-    expected = [(0, 0), (0, 1), (0, 2), (7, 1), (7, 2), (15, 2), (20, 2), (30, 2)]
+    expected = [(0, 0), (7, 1), (15, 2), (15, 2), (20, 2), (30, 2)]
     assert keyframe_pairs(episode) == expected
-    assert keyframe_pairs(episode, every=5) == sorted([*expected, (25, 2)])
+    assert keyframe_pairs(episode, every=5) == sorted([*expected, (7, 1), (15, 2), (15, 2), (25, 2)])
     with pytest.raises(ValueError, match=r"^every: expected >= 1, got 0$"):
         keyframe_pairs(episode, every=0)
 
 
+@pytest.mark.parametrize(
+    ("length", "keyframes", "every"),
+    [(35, [7, 15, 34], 10), (120, [10, 11, 40, 41, 77, 119], 10), (61, [20, 30, 60], 10), (50, [3, 49], 7)],
+)
+def test_pairs_count_as_rvts_replay(length: int, keyframes: list[int], every: int):
+    """Toy episodes with images at every frame: the same pairs, each as often, as RVT's replay loop
+    (start frames on keyframes, adjacent keyframes and a last keyframe on the last frame included)."""
+    episode = made_episode(length, keyframes, list(range(length)))
+    assert Counter(keyframe_pairs(episode, every)) == rvt_replay_pairs(length, keyframes, every)
+
+
 def test_pairs_of_recorded_episodes(files):
-    """Inputs have images and precede their targets; keyframes are inputs; all later keyframes are targets."""
+    """Inputs have images and precede their targets; every input's target is its next keyframe; the
+    inputs are the chains' start frames (every 10th) and the keyframes but the last."""
     for path in files:
         episode = read_keyframe_episode(path)
         steps = episode.keyframe_steps.tolist()
         pairs = keyframe_pairs(episode)
-        assert pairs == sorted(set(pairs))
         inputs = sorted({step for step, _ in pairs})
         assert set(inputs) <= set(episode.image_steps.tolist())
-        assert all(steps[k] > step for step, k in pairs)
-        assert {0, *steps[:-1], *range(0, steps[-1], 10)} == set(inputs)
-        for step in inputs:
-            assert [k for s, k in pairs if s == step] == [k for k, t in enumerate(steps) if t > step]
+        for step, k in pairs:
+            assert steps[k] > step and (k == 0 or steps[k - 1] <= step)
+        assert {*steps[:-1], *range(0, steps[-1], 10)} == set(inputs)
+        assert Counter(pairs) == rvt_replay_pairs(len(episode), steps)
 
 
 def test_task_uniform_indexing(dataset):

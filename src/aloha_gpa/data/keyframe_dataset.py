@@ -1,7 +1,10 @@
 """Keyframe training samples of RVT / PerAct: a fused point cloud at an input frame and a target keyframe.
 
-Every image frame that RVT uses as an input (the first frame, every keyframe and every 10th frame) is
-paired with *each* keyframe after it, so keyframes recur as targets (RVT's and PerAct's replay buffer).
+The pairs are RVT's replay chains (``fill_replay`` / ``_add_keypoints_to_replay`` in RVT's
+``rvt/utils/dataset.py``): every 10th frame that precedes a keyframe starts a chain (that frame ->
+the first keyframe after it), (that keyframe -> the next one), ... up to the last keyframe. So every
+input's target is its *next* keyframe, and a keyframe's pair recurs once per chain through it: the
+keyframe observations, the inputs evaluation sees, dominate the samples as in RVT's buffer.
 Tasks are sampled uniformly by the indexing itself (see :class:`KeyframeDataset`), so that the
 trainer's seeded uniform permutation over ``range(len(dataset))`` stays the only sampler and resumes.
 """
@@ -43,12 +46,24 @@ def input_steps(episode: KeyframeEpisode, every: int = 10) -> list[int]:
 
 
 def keyframe_pairs(episode: KeyframeEpisode, every: int = 10) -> list[tuple[int, int]]:
-    """The (input step, target keyframe index) pairs of one episode, sorted: every input
-    (:func:`input_steps`) with every keyframe whose step is after it (RVT / PerAct)."""
+    """The (input step, target keyframe index) pairs of one episode, sorted, repeats kept: RVT's
+    replay chains (module docstring), one started at every ``every``-th frame before the last
+    keyframe. A start frame without images (a file recorded with another ``--image-every``) gives
+    no pair of its own; its chain's keyframe pairs still count."""
+    if every < 1:
+        raise ValueError(f"every: expected >= 1, got {every}")
     steps = episode.keyframe_steps.tolist()
-    return [
-        (step, k) for step in input_steps(episode, every) for k, target in enumerate(steps) if target > step
-    ]
+    images = set(episode.image_steps.tolist())
+    pairs = []
+    for start in range(0, len(episode) - 1, every):
+        following = [k for k, step in enumerate(steps) if step > start]
+        if not following:
+            break
+        first = following[0]
+        if start in images:
+            pairs.append((start, first))
+        pairs += [(steps[k], k + 1) for k in range(first, len(steps) - 1)]
+    return sorted(pairs)
 
 
 def grasp_keyframes(episode: KeyframeEpisode) -> list[int]:
@@ -137,7 +152,8 @@ class KeyframeDataset(Dataset):
             have them.
         max_points: points per item after subsampling and padding.
         bounds: the workspace box ``(x0, y0, z0, x1, y1, z1)``, inclusive.
-        every: an input every this many frames besides frame 0 and the keyframes.
+        every: a replay chain starts every this many frames (:func:`keyframe_pairs`); for
+            :func:`grasp_pairs`, an input every this many frames besides frame 0 and the keyframes.
         seed: seed of the per-item subsample and description.
         task_uniform: index tasks uniformly (above) rather than by their number of items.
         pairs: an episode's (input step, target keyframe) pairs: :func:`keyframe_pairs` (the
