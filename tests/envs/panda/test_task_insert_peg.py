@@ -30,13 +30,11 @@ SETTLE_STEPS = 300
 """Physics steps (0.6 s) for a ring set down by a test to come to rest."""
 
 
-def _put_ring(physics, xy: np.ndarray, height: float, settle: bool = False) -> None:
+def _put_ring(definition, physics, xy: np.ndarray, height: float, settle: bool = False) -> None:
     """The ring at rest with its bottom ``height`` above the base's top, centred on ``xy``, turned
     square with the base; ``settle``: then let the physics run until it rests."""
-    yaw = float(
-        2.0 * np.arctan2(physics.body_quaternion("peg_base")[3], physics.body_quaternion("peg_base")[0])
-    )
-    place_free_body(physics, "ring", np.array([*xy, BASE_TOP + height + RING_HALF_HEIGHT]), yaw)
+    position = np.array([*xy, BASE_TOP + height + RING_HALF_HEIGHT])
+    place_free_body(physics, "ring", position, definition.base_yaw)
     physics.forward()
     for _ in range(SETTLE_STEPS if settle else 0):
         physics.step()
@@ -84,18 +82,20 @@ def test_success_only_with_the_ring_around_the_target_peg(env, panda, seed: int,
     assert len(result.keyframe_steps) == 8
     peg = definition.peg_position(definition.target)
     other = definition.peg_position(next(name for name in PEGS if name != definition.target))
-    _put_ring(physics, other, 0.01, settle=True)
+    _put_ring(definition, physics, other, 0.01, settle=True)
     assert not definition.success(physics)
-    _put_ring(physics, peg, 0.01, settle=True)
+    _put_ring(definition, physics, peg, 0.01, settle=True)
     assert physics.body_position("ring")[2] < BASE_TOP + RING_HALF_HEIGHT + 0.001  # it fell to the base
     assert definition.success(physics)
-    _put_ring(physics, peg, PEG_TOP - BASE_TOP)
+    _put_ring(definition, physics, peg, PEG_TOP - BASE_TOP)
     assert not definition.success(physics)
-    _put_ring(physics, peg, PEG_HEIGHT / 2 - RING_HALF_HEIGHT + 0.002)  # the centre just in the upper half
+    _put_ring(
+        definition, physics, peg, PEG_HEIGHT / 2 - RING_HALF_HEIGHT + 0.002
+    )  # the centre just in the upper half
     assert not definition.success(physics)
-    _put_ring(physics, peg + [2 * PEG_HALF, 0.0], 0.0)
+    _put_ring(definition, physics, peg + [2 * PEG_HALF, 0.0], 0.0)
     assert not definition.success(physics)
-    _put_ring(physics, peg, 0.0)
+    _put_ring(definition, physics, peg, 0.0)
     assert definition.success(physics)
 
 

@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
+from aloha_gpa.envs.panda.constants import BASE_POSITION, TABLE_TOP_Z
 from aloha_gpa.envs.panda.physics import PandaPhysics
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
@@ -27,6 +27,17 @@ def rotate_z(vector: np.ndarray, yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     x, y, z = vector
     return np.array([c * x - s * y, s * x + c * y, z])
+
+
+def bearing_from_base(point: np.ndarray) -> float:
+    """The bearing (rad, about world z) of ``point`` (x, y, ...) from the robot base's axis."""
+    return float(np.arctan2(point[1] - BASE_POSITION[1], point[0] - BASE_POSITION[0]))
+
+
+def half_turn_nearest(yaw: float, reference: float) -> float:
+    """The yaw equal to ``yaw`` modulo pi nearest ``reference``: a symmetric two-finger grasp's
+    choice of the two, e.g. the one that keeps joint 7 near its middle."""
+    return float(reference + (yaw - reference + np.pi / 2) % np.pi - np.pi / 2)
 
 
 def add_free_box(

@@ -18,9 +18,17 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from aloha_gpa.envs.panda.constants import BASE_POSITION, TABLE_TOP_Z
+from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import BOX, CAPSULE, place_body, place_free_body, rotate_z
+from aloha_gpa.envs.panda.objects import (
+    BOX,
+    CAPSULE,
+    bearing_from_base,
+    half_turn_nearest,
+    place_body,
+    place_free_body,
+    rotate_z,
+)
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import TaskDefinition, top_down_quaternion
 
@@ -135,5 +143,4 @@ def _wrist_yaw(yaw: float, middle: np.ndarray) -> float:
     For a top-down hand joint 7 is about the bearing minus the yaw, so this keeps it within
     +-pi/2 of its middle, far from its +-2.9 rad limits, from the grasp to the place.
     """
-    bearing = np.arctan2(middle[1] - BASE_POSITION[1], middle[0] - BASE_POSITION[0])
-    return float(bearing + (yaw - bearing + np.pi / 2) % np.pi - np.pi / 2)
+    return half_turn_nearest(yaw, bearing_from_base(middle))

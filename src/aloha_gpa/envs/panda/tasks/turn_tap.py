@@ -19,9 +19,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from aloha_gpa.envs.panda.constants import BASE_POSITION, TABLE_TOP_Z
+from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import BOX, CYLINDER, place_body
+from aloha_gpa.envs.panda.objects import BOX, CYLINDER, bearing_from_base, half_turn_nearest, place_body
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import TaskDefinition, top_down_quaternion
 
@@ -151,6 +151,4 @@ def _start_yaw(grasp: np.ndarray, lever: float, sense: float) -> float:
     For a top-down hand, joint 7 is about the grasp's bearing from the base minus the yaw; the sweep
     is centred when the start yaw is the bearing minus half the turn.
     """
-    bearing = np.arctan2(grasp[1] - BASE_POSITION[1], grasp[0] - BASE_POSITION[0])
-    centre = bearing - sense * TURN / 2
-    return float(centre + (lever - centre + np.pi / 2) % np.pi - np.pi / 2)
+    return half_turn_nearest(lever, bearing_from_base(grasp) - sense * TURN / 2)
