@@ -3,6 +3,10 @@
 For every task (or ``--tasks``):
 - scripted success on seeds 0..N-1 with variation ``seed mod count`` (all variations), physics only,
   with the share of demos whose PerAct-heuristic keyframes equal the script's;
+- the label ceiling of every successful script (``evaluation.keyframe_ceiling``): the
+  loss-optimal prediction of the training labels of each group of inputs, replayed through the
+  keyframe environment, at the ``cpu`` preset's views (64 px), coarse-to-fine and coarse only
+  (``c_ram``);
 - the keyframe oracle: the first ``--oracle-episodes`` scripted demos replayed through the keyframe
   environment (``aloha-gpa eval --oracle``);
 - demos per minute: ``--record-episodes`` demos recorded with the default settings (4 cameras,
@@ -31,17 +35,29 @@ from aloha_gpa.data.keyframes import discover_keyframes
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
 from aloha_gpa.envs.panda.scripted import run_script
+from aloha_gpa.evaluation.keyframe_ceiling import ScriptTimeline, ceiling_replay
 from aloha_gpa.evaluation.keyframe_oracle import keyframe_oracle
+from aloha_gpa.models.discrete.policy import keyframe_config
+from aloha_gpa.training.config import preset_keyframe_model
 from common import RESULTS_DIR, earlier_results, machine, merge_rows, today, write_result
 
 PANDA = envs.SUITES["panda"]
 
 
+CEILING_VIEWS = {
+    "ceiling": keyframe_config("rvt2", **preset_keyframe_model("cpu")),
+    "ceiling_coarse_only": keyframe_config("c_ram", **preset_keyframe_model("cpu")),
+}
+"""The label ceiling's policy views: the cpu preset's coarse-to-fine pipeline, and its coarse stage alone."""
+
+
 def scripted(task: str, seeds: int) -> dict:
-    """Scripted success and keyframe agreement over seeds 0..seeds-1, all variations cycled."""
-    env = envs.load(task, cameras=())
+    """Scripted success, keyframe agreement and label ceilings over seeds 0..seeds-1, all
+    variations cycled."""
+    env, replay_env = envs.load(task, cameras=()), KeyframeEnv(task, cameras=())
     count = PANDA.variation_count(task)
     successes, matches, keyframes, failures, start = 0, 0, [], {}, time.perf_counter()
+    ceilings: dict[str, list[bool]] = {name: [] for name in CEILING_VIEWS}
     for seed in range(seeds):
         velocities, gripper = [], []
 
@@ -55,7 +71,14 @@ def scripted(task: str, seeds: int) -> dict:
         keyframes.append(len(result.keyframe_steps))
         if not result.success:
             failures[seed] = result.failure or "success test false at the end"
+            continue
+        timeline = ScriptTimeline.of(result)
+        for name, config in CEILING_VIEWS.items():
+            settings = {"index": seed, "seed": seed, "variation": seed % count}
+            ceilings[name].append(ceiling_replay(replay_env, timeline, config, **settings).success)
+    replay_env.close()
     return {
+        **{name: {"successes": sum(done), "demos": len(done)} for name, done in ceilings.items()},
         "seeds": seeds,
         "success": successes,
         "keyframes_match": matches,
@@ -131,14 +154,21 @@ def plot(rows: list[dict], path: Path) -> None:
     tasks = [r["task"] for r in rows]
     x = np.arange(len(tasks))
     figure, axis = plt.subplots(figsize=(10, 4))
-    for offset, key, label in ((-0.2, "scripted_rate", "scripted"), (0.2, "oracle_rate", "keyframe oracle")):
-        axis.bar(x + offset, [100 * r[key] for r in rows], width=0.4, label=label)
+    columns = (
+        ("scripted_rate", "scripted"),
+        ("oracle_rate", "keyframe oracle"),
+        ("ceiling_rate", "label ceiling (cpu views)"),
+        ("ceiling_coarse_only_rate", "label ceiling, coarse only"),
+    )
+    for index, (key, label) in enumerate(columns):
+        values = [100 * r.get(key, np.nan) for r in rows]
+        axis.bar(x + (index - 1.5) * 0.2, values, width=0.2, label=label)
     axis.axhline(95, color="gray", linestyle="--", linewidth=1, label="target 95%")
     axis.set_xticks(x, tasks, rotation=30, ha="right")
     axis.set_ylabel("success (%)")
     axis.set_ylim(0, 105)
     axis.legend(loc="lower right")
-    axis.set_title("Panda suite: scripted demos and their keyframe replay")
+    axis.set_title("Panda suite: scripted demos, their keyframe replay and the label ceiling")
     figure.tight_layout()
     figure.savefig(path, dpi=120)
 
@@ -160,6 +190,7 @@ def main() -> None:
         oracle = keyframe_oracle(task, episodes=args.oracle_episodes, seed=0, show_progress=False).summary()
         row |= {
             "scripted_rate": row["success"] / row["seeds"],
+            **{f"{name}_rate": row[name]["successes"] / row[name]["demos"] for name in CEILING_VIEWS},
             "oracle": oracle,
             "oracle_rate": oracle["rate"],
             "recording": recording(task, args.record_episodes, args.workers),
@@ -170,6 +201,8 @@ def main() -> None:
         print(
             f"{task:<28} scripted {row['success']:>3}/{row['seeds']}  "
             f"keyframes match {row['keyframes_match']:>3}"
+            f"  ceiling {row['ceiling']['successes']:>3}"
+            f" (coarse only {row['ceiling_coarse_only']['successes']:>3})"
             f"  oracle {oracle['successes']:>2}/{oracle['episodes']}  "
             f"{row['recording']['demos_per_minute']:.1f} demos/min  step {row['keyframe_step_s']:.2f} s  "
             f"render {np.mean(list(row['render_ms_per_camera'].values())):.1f} ms/camera",

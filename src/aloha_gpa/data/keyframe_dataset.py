@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import h5py
 import numpy as np
@@ -28,6 +28,17 @@ from aloha_gpa.data.keyframe_episode import KeyframeEpisode, is_keyframe_file, r
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 
 
+class KeyframeTimeline(Protocol):
+    """What labelling reads of a demo (a :class:`KeyframeEpisode` is one): its frame count, the
+    frames with images, the keyframe steps and their 9-D actions."""
+
+    keyframe_steps: np.ndarray
+    keyframe_actions: np.ndarray
+    image_steps: np.ndarray
+
+    def __len__(self) -> int: ...
+
+
 class KeyframeItem(NamedTuple):
     """One sample before its frame is loaded: an episode (index into ``episodes``), an input step and
     the index of the target keyframe."""
@@ -37,7 +48,7 @@ class KeyframeItem(NamedTuple):
     keyframe: int
 
 
-def input_steps(episode: KeyframeEpisode, every: int = 10) -> list[int]:
+def input_steps(episode: KeyframeTimeline, every: int = 10) -> list[int]:
     """Frame 0, every keyframe step and every ``every``-th frame, where images were recorded."""
     if every < 1:
         raise ValueError(f"every: expected >= 1, got {every}")
@@ -45,7 +56,7 @@ def input_steps(episode: KeyframeEpisode, every: int = 10) -> list[int]:
     return sorted(candidates & set(episode.image_steps.tolist()))
 
 
-def keyframe_pairs(episode: KeyframeEpisode, every: int = 10) -> list[tuple[int, int]]:
+def keyframe_pairs(episode: KeyframeTimeline, every: int = 10) -> list[tuple[int, int]]:
     """The (input step, target keyframe index) pairs of one episode, sorted, repeats kept: RVT's
     replay chains (module docstring), one started at every ``every``-th frame before the last
     keyframe. A start frame without images (a file recorded with another ``--image-every``) gives

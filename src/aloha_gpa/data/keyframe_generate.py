@@ -114,10 +114,15 @@ def _environment(config: EnvConfig) -> control.Environment:
     return env
 
 
+def image_steps(frames: int, keyframes: list[int], every: int = 10) -> np.ndarray:
+    """The frames a recording renders: the first, every ``every``-th and every keyframe."""
+    return np.array(sorted({0, *range(0, frames, every), *keyframes}))
+
+
 def _image_steps(config: KeyframeGenerateConfig, frames: int, keyframes: list[int]) -> np.ndarray:
     if config.all_frames:
         return np.arange(frames)
-    return np.array(sorted({0, *range(0, frames, config.image_every), *keyframes}))
+    return image_steps(frames, keyframes, config.image_every)
 
 
 def _render(env, states: list[np.ndarray], steps: np.ndarray, cameras: tuple[str, ...]) -> dict:

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from aloha_gpa.data.keyframe_dataset import fuse_point_cloud
 from aloha_gpa.evaluation.journal import EpisodeJournal
 from aloha_gpa.evaluation.results import INFO_FILE
-from aloha_gpa.evaluation.stats import wilson_interval
+from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 from aloha_gpa.models.discrete.policy import KeyframePolicy, KeyframePrediction
 
@@ -51,11 +51,6 @@ class KeyframeStepLogger(Protocol):
     def log_step(self, step: int, batch: dict, prediction: KeyframePrediction, info: dict) -> None: ...
 
 
-def _rate(successes: int, n: int) -> dict[str, Any]:
-    low, high = wilson_interval(successes, n)
-    return {"successes": successes, "episodes": n, "rate": successes / n, "ci95": [low, high]}
-
-
 @dataclass
 class KeyframeEvalResult:
     """Every episode of a keyframe evaluation, and what was evaluated."""
@@ -76,8 +71,8 @@ class KeyframeEvalResult:
         per_task = {}
         for task in self.tasks:
             records = [r for r in self.records if r.task == task]
-            per_task[task] = _rate(sum(r.success for r in records), len(records))
-        pooled = _rate(sum(r.success for r in self.records), len(self.records))
+            per_task[task] = success_rate(sum(r.success for r in records), len(records))
+        pooled = success_rate(sum(r.success for r in self.records), len(self.records))
         average = float(np.mean([rate["rate"] for rate in per_task.values()]))
         return {"tasks": per_task, "average_rate": average, "pooled": pooled}
 

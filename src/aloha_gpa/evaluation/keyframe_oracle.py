@@ -13,11 +13,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from aloha_gpa.data.keyframe_generate import demo_seeds
 from aloha_gpa.evaluation.results import INFO_FILE
-from aloha_gpa.evaluation.stats import wilson_interval
+from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 
 
@@ -44,9 +45,7 @@ class KeyframeOracleResult:
     script_failures: int = 0
 
     def summary(self) -> dict[str, Any]:
-        successes, n = sum(r.success for r in self.records), len(self.records)
-        low, high = wilson_interval(successes, n)
-        return {"successes": successes, "episodes": n, "rate": successes / n, "ci95": [low, high]}
+        return success_rate(sum(r.success for r in self.records), len(self.records))
 
     def write(self, folder: Path) -> Path:
         """``folder/eval_info.json``: the summary and every record."""
@@ -100,22 +99,19 @@ def keyframe_oracle(
         else:
             tried = demo_seeds(seed, index, episodes)
             raise RuntimeError(f"{task} variation {variation}: no successful script in seeds {tried}")
-        start = time.perf_counter()
-        _, info = replay_env.reset(seed=episode_seed, options={"variation": variation})
-        for action in script.keyframe_actions:
-            _, _, terminated, truncated, info = replay_env.step(action)
-            if terminated or truncated:
-                break
-        result.records.append(
-            ReplayRecord(
-                index,
-                episode_seed,
-                variation,
-                bool(info["is_success"]),
-                info["keyframe"],
-                info["failure"],
-                time.perf_counter() - start,
-            )
-        )
+        result.records.append(replay(replay_env, index, episode_seed, variation, script.keyframe_actions))
     replay_env.close()
     return result
+
+
+def replay(env, index: int, seed: int, variation: int, actions: np.ndarray) -> ReplayRecord:
+    """Step the 9-D keyframe ``actions`` through ``env`` (a ``KeyframeEnv``) reset with ``seed`` and
+    ``variation``, until they run out or the episode ends."""
+    start = time.perf_counter()
+    _, info = env.reset(seed=seed, options={"variation": variation})
+    for action in actions:
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    success, keyframes, failure = bool(info["is_success"]), info["keyframe"], info["failure"]
+    return ReplayRecord(index, seed, variation, success, keyframes, failure, time.perf_counter() - start)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -20,3 +21,9 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     center = (p + z * z / (2 * n)) / denominator
     half = z / denominator * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     return max(0.0, center - half), min(1.0, center + half)
+
+
+def success_rate(successes: int, n: int) -> dict[str, Any]:
+    """``successes`` of ``n`` episodes as a JSON-ready record with its 95% Wilson interval."""
+    low, high = wilson_interval(successes, n)
+    return {"successes": successes, "episodes": n, "rate": successes / n, "ci95": [low, high]}

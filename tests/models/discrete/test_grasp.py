@@ -9,10 +9,10 @@ from torch.utils.data import default_collate
 
 from aloha_gpa.data.keyframe_dataset import KeyframeDataset, grasp_keyframes, grasp_pairs, keyframe_files
 from aloha_gpa.data.keyframe_episode import KeyframeEpisode
+from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config, grasp_errors
-from aloha_gpa.models.discrete.policy import KeyframePolicy, _Pass
-from aloha_gpa.models.discrete.stages import StageOutput
+from aloha_gpa.models.discrete.policy import KeyframePolicy
 from models.discrete.conftest import TINY  # tests/ is on sys.path (rootdir conftest)
 
 torch.set_num_threads(1)
@@ -101,7 +101,8 @@ def test_gpa_trunk_stays_frozen_while_the_policy_trains(network, keyframe_tasks)
 
 def test_plofusion_meets_each_pixel_with_the_grasp_feature_of_the_same_pixel(keyframe_tasks):
     """No attention layer and a projection that keeps only the grasp half: the fused map the heads
-    read is then exactly the grasp stage's map, so every location met its own grasp feature."""
+    and the heatmap read is then exactly the grasp stage's map, so every location met its own
+    grasp feature."""
     torch.manual_seed(0)
     policy = gpa_policy("gpa_rvt2", fusion_layers=0).eval()
     channels = 2 * TINY["im_channels"]
@@ -110,17 +111,46 @@ def test_plofusion_meets_each_pixel_with_the_grasp_feature_of_the_same_pixel(key
             torch.cat([torch.zeros(channels, channels), torch.eye(channels)], 1)
         )
         policy.network.fusion.project.bias.zero_()
-    captured = {}
-    policy.sampled_features = lambda maps, location: captured.setdefault("maps", maps).flatten(1)[:, :1]
-    views, output = (
-        torch.randn(2, 3, 10, 16, 16),
-        StageOutput(torch.zeros(2, 3, 16, 16), torch.randn(2, 3, channels, 4, 4)),
-    )
-    run = _Pass(output, views, output, views, torch.zeros(2, 3))  # (a fine pass: same views)
-    proprio, descriptions = torch.zeros(2, 4), ["a", "b"]
-    policy._head_features(run, torch.zeros(2, 3), proprio, descriptions)
+    views, proprio, descriptions = torch.randn(2, 3, 10, 16, 16), torch.zeros(2, 4), ["a", "b"]
+    output = policy.fine_output(views, proprio, policy.network.language(descriptions), descriptions)
     grasp = policy.network.grasp(views, proprio, descriptions)
-    assert torch.allclose(captured["maps"], grasp, atol=1e-5)
+    assert torch.allclose(output.features, grasp, atol=1e-5)
+    assert torch.allclose(output.heatmaps, policy.network.fine.upsample(grasp), atol=1e-5)
+
+
+@pytest.mark.parametrize("network", ["gpa_rvt2", "gpa_c2f_ram"])
+def test_grasp_features_move_the_fine_translation_heatmap(network):
+    """The paper's Q_F = Upsample[MLP_trans(F_GPA)]: other detector features give another fine
+    heatmap of the same zoomed views, while the coarse stage does not see the detector."""
+    torch.manual_seed(0)
+    policy = gpa_policy(network).eval()
+    generator = torch.Generator().manual_seed(1)
+    low, high = torch.tensor(SCENE_BOUNDS[:3]), torch.tensor(SCENE_BOUNDS[3:])
+    batch = {
+        "points": low + (high - low) * torch.rand(2, 512, 3, generator=generator),
+        "colors": torch.rand(2, 512, 3, generator=generator),
+        "mask": torch.ones(2, 512, dtype=torch.bool),
+        "proprio": torch.zeros(2, 4),
+        "description": ["a", "b"],
+    }
+    before = policy.predict(batch)
+    with torch.no_grad():
+        for parameter in policy.network.grasp.stage.fc_out.parameters():
+            parameter.add_(torch.randn_like(parameter))
+    after = policy.predict(batch)
+    assert torch.equal(before.coarse_heatmaps, after.coarse_heatmaps)
+    assert torch.equal(before.fine_views, after.fine_views)  # same zoom, same fine input
+    assert not torch.allclose(before.fine_heatmaps, after.fine_heatmaps, atol=1e-3)
+
+
+def test_non_gpa_fine_stage_is_the_plain_stage():
+    torch.manual_seed(0)
+    policy = KeyframePolicy("rvt2", KeyframeConfig(network="rvt2", **TINY)).eval()
+    views, proprio, descriptions = torch.randn(2, 3, 10, 16, 16), torch.zeros(2, 4), ["a", "b"]
+    language = policy.network.language(descriptions)
+    fused = policy.fine_output(views, proprio, language, descriptions)
+    plain = policy.network.fine(views, proprio, language)
+    assert torch.equal(fused.heatmaps, plain.heatmaps) and torch.equal(fused.features, plain.features)
 
 
 def test_c_ram_has_no_fine_stage(keyframe_tasks):

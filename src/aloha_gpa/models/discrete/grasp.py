@@ -90,9 +90,9 @@ class KeyframeGraspDetector(CoarseToFine):
         points, position, quaternion = self.augment(batch)
         scene = self.scene(points, batch["colors"], batch["mask"])
         target = (position - scene.centre) * scene.scale
-        proprio = batch["proprio"].float()
-        language = self.network.language(list(batch["description"]))
-        run = self.training_pass(scene, target, proprio, language)
+        proprio, descriptions = batch["proprio"].float(), list(batch["description"])
+        language = self.network.language(descriptions)
+        run = self.training_pass(scene, target, proprio, language, descriptions)
         coarse, fine = self.heatmap_losses(run, target)
         pending = batch["pending"].float()
         count = pending.sum().clamp(min=1)
@@ -114,9 +114,9 @@ class KeyframeGraspDetector(CoarseToFine):
     @torch.no_grad()
     def predict(self, batch: dict) -> GraspPrediction:
         scene = self.scene(batch["points"], batch["colors"], batch["mask"])
-        proprio = batch["proprio"].float()
-        language = self.network.language(list(batch["description"]))
-        run, head_point, cube_point = self.decode_pass(scene, proprio, language, None)
+        proprio, descriptions = batch["proprio"].float(), list(batch["description"])
+        language = self.network.language(descriptions)
+        run, head_point, cube_point = self.decode_pass(scene, proprio, language, descriptions, None)
         with self._precision():
             logits = self.network.heads(self.sampled_features(run.head_output.features, head_point))
         bins = logits["rotation"].argmax(-1)

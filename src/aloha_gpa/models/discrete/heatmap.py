@@ -31,6 +31,11 @@ def gaussian_heatmaps(pixels: Tensor, resolution: int, sigma: float = 1.5) -> Te
     return heat / heat.sum(dim=(-2, -1), keepdim=True).clamp_min(1e-12)
 
 
+def soft_labels(points: Tensor, resolution: int, sigma: float = 1.5) -> Tensor:
+    """RVT's soft labels (B, V, R, R) of cube-frame points (B, 3) in the virtual views."""
+    return gaussian_heatmaps(project_to_pixels(points[:, None], resolution)[:, 0], resolution, sigma)
+
+
 def heatmap_loss(logits: Tensor, targets: Tensor, reduction: str = "mean") -> Tensor:
     """Cross entropy with probability targets over the H*W pixel classes of each view (B, V, H, W),
     averaged over the views; ``reduction="mean"`` also over the batch, ``"none"`` gives (B,)."""

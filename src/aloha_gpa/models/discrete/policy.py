@@ -17,7 +17,8 @@ Variants, one class: ``c_ram`` is the paper's coarse-only ablation (no zoom, no 
 heads read the coarse features); ``gpa_rvt2`` / ``gpa_c2f_ram`` add Grasp-Pretraining
 Augmentation: a frozen grasp detector's fine stage (``models.discrete.grasp``) sees the same
 fine views, and PLoFusion concatenates its token features with the policy's, pixel by pixel,
-and applies self-attention before the heads read them.
+and applies self-attention; the fine translation heatmap is upsampled from the fused features
+and the heads read them (the paper's F_GPA feeds all four heads).
 
 The loss is RVT-2's: soft-label cross entropy per view and stage, plus the rotation, gripper and
 collision cross entropies, all weight 1. In training the batch is SE(3)-augmented first
@@ -43,7 +44,7 @@ from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.discrete.augmentation import se3_augment
 from aloha_gpa.models.discrete.config import KeyframeConfig
 from aloha_gpa.models.discrete.heads import ActionHeads, noisy_bins, sample_features
-from aloha_gpa.models.discrete.heatmap import decode, gaussian_heatmaps, heatmap_loss
+from aloha_gpa.models.discrete.heatmap import decode, heatmap_loss, soft_labels
 from aloha_gpa.models.discrete.language import build_language_encoder
 from aloha_gpa.models.discrete.render import (
     VIEWS,
@@ -103,7 +104,7 @@ class FrozenGraspStage(nn.Module):
 
     @torch.no_grad()
     def forward(self, views: Tensor, proprio: Tensor, descriptions: list[str]) -> Tensor:
-        return self.stage(views, proprio, self.language(descriptions)).features
+        return self.stage.encode(views, proprio, self.language(descriptions))
 
 
 class KeyframeNetwork(nn.Module):
@@ -207,10 +208,15 @@ class CoarseToFine(nn.Module):
             output = stage(views, proprio, language)
         return StageOutput(output.heatmaps.float(), output.features.float())
 
+    def fine_output(
+        self, views: Tensor, proprio: Tensor, language: Tensor, descriptions: list[str]
+    ) -> StageOutput:
+        """The fine stage's heatmaps and features of the zoomed ``views`` (GPA fuses here)."""
+        return self.run_stage(self.network.fine, views, proprio, language)
+
     def targets(self, point: Tensor) -> Tensor:
         """Soft labels (B, V, R, R) of cube points (B, 3)."""
-        pixels = project_to_pixels(point[:, None], self.config.resolution)[:, 0]
-        return gaussian_heatmaps(pixels, self.config.resolution, self.config.heatmap_sigma)
+        return soft_labels(point, self.config.resolution, self.config.heatmap_sigma)
 
     def sampled_features(self, maps: Tensor, location: Tensor) -> Tensor:
         """(B, 2 C V): per view the global max-pool of ``maps`` (B, V, C, h, w) and its features
@@ -243,7 +249,9 @@ class CoarseToFine(nn.Module):
         )
         return torch.from_numpy(bins).to(quaternion.device)
 
-    def training_pass(self, scene: Scene, target: Tensor, proprio: Tensor, language: Tensor) -> _Pass:
+    def training_pass(
+        self, scene: Scene, target: Tensor, proprio: Tensor, language: Tensor, descriptions: list[str]
+    ) -> _Pass:
         """Both stages, zoomed at the target (plus noise in training); see the module docstring."""
         views = self.render(scene.points, scene)
         coarse = self.run_stage(self.network.coarse, views, proprio, language)
@@ -254,7 +262,7 @@ class CoarseToFine(nn.Module):
             spread = 2 * self.config.zoom_noise  # a fraction of the cube's size 2
             centre = target + (torch.rand_like(target) * 2 - 1) * spread
         fine_views = self.render(zoom(scene.points, centre, self.config.zoom_factor), scene)
-        fine = self.run_stage(self.network.fine, fine_views, proprio, language)
+        fine = self.fine_output(fine_views, proprio, language, descriptions)
         return _Pass(coarse, views, fine, fine_views, centre)
 
     def heatmap_losses(self, run: _Pass, target: Tensor) -> tuple[Tensor, Tensor]:
@@ -270,7 +278,12 @@ class CoarseToFine(nn.Module):
         return target if self.network.fine is None else self.config.zoom_factor * (target - run.centre)
 
     def decode_pass(
-        self, scene: Scene, proprio: Tensor, language: Tensor, zoom_centre: Tensor | None
+        self,
+        scene: Scene,
+        proprio: Tensor,
+        language: Tensor,
+        descriptions: list[str],
+        zoom_centre: Tensor | None,
     ) -> tuple:
         """Test time: (pass, head-frame point, cube point) with the decoded points."""
         views = self.render(scene.points, scene)
@@ -280,7 +293,7 @@ class CoarseToFine(nn.Module):
             return _Pass(coarse, views, coarse, views, point), point, point
         centre = point if zoom_centre is None else (zoom_centre.float() - scene.centre) * scene.scale
         fine_views = self.render(zoom(scene.points, centre, self.config.zoom_factor), scene)
-        fine = self.run_stage(self.network.fine, fine_views, proprio, language)
+        fine = self.fine_output(fine_views, proprio, language, descriptions)
         fine_point = decode(fine.heatmaps)
         cube_point = unzoom(fine_point[:, None], centre, self.config.zoom_factor)[:, 0]
         return _Pass(coarse, views, fine, fine_views, centre), fine_point, cube_point
@@ -319,21 +332,23 @@ class KeyframePolicy(CoarseToFine):
     def reset(self) -> None:
         """Nothing to clear between episodes (the time channel of the proprio carries the step)."""
 
-    def _head_features(
-        self, run: _Pass, location: Tensor, proprio: Tensor, descriptions: list[str]
-    ) -> Tensor:
-        """What the heads read: the head stage's features, fused with the grasp stage's (GPA)."""
-        maps = run.head_output.features
+    def fine_output(
+        self, views: Tensor, proprio: Tensor, language: Tensor, descriptions: list[str]
+    ) -> StageOutput:
+        """The fine stage's output; for GPA its features fused with the frozen grasp stage's by
+        PLoFusion, and the translation heatmap upsampled from the fused features (the paper's
+        Q_F = Upsample[MLP_trans(F_GPA)]), so that the grasp features reach every head."""
         network = self.network
-        if network.fusion is not None:
-            grasp = network.grasp(run.head_views, proprio, descriptions)
+        if network.fusion is None:
+            return super().fine_output(views, proprio, language, descriptions)
+        grasp = rearrange(network.grasp(views, proprio, descriptions), "b v c h w -> b (v h w) c")
+        with self._precision():
+            maps = network.fine.encode(views, proprio, language)
             tokens = rearrange(maps, "b v c h w -> b (v h w) c")
-            with self._precision():
-                fused = network.fusion(
-                    tokens, network.fusion_pos, rearrange(grasp, "b v c h w -> b (v h w) c")
-                )
-            maps = rearrange(fused.float(), "b (v h w) c -> b v c h w", v=maps.shape[1], h=maps.shape[-2])
-        return self.sampled_features(maps, location)
+            fused = network.fusion(tokens, network.fusion_pos, grasp)
+            fused = rearrange(fused, "b (v h w) c -> b v c h w", v=maps.shape[1], h=maps.shape[-2])
+            heatmaps = network.fine.upsample(fused)
+        return StageOutput(heatmaps.float(), fused.float())
 
     def forward(self, batch: dict) -> tuple[Tensor, dict[str, float]]:
         """Training loss (heatmap CE per view and stage + rotation, gripper, collision CE) and its terms."""
@@ -342,13 +357,13 @@ class KeyframePolicy(CoarseToFine):
         target = (position - scene.centre) * scene.scale
         proprio, descriptions = batch["proprio"].float(), list(batch["description"])
         language = self.network.language(descriptions)
-        run = self.training_pass(scene, target, proprio, language)
+        run = self.training_pass(scene, target, proprio, language, descriptions)
         coarse_loss, fine_loss = (loss.mean() for loss in self.heatmap_losses(run, target))
         bins = self.rotation_bins(quaternion)
         teacher = (
             noisy_bins(bins, self.config.rotation_noise_bins, self.config.n_bins) if self.training else bins
         )
-        features = self._head_features(run, self.head_location(run, target), proprio, descriptions)
+        features = self.sampled_features(run.head_output.features, self.head_location(run, target))
         with self._precision():
             logits = self.network.heads(features, teacher_bins=teacher)
         rotation = F.cross_entropy(logits["rotation"].float().flatten(0, 1), bins.flatten())
@@ -374,8 +389,8 @@ class KeyframePolicy(CoarseToFine):
         scene = self.scene(batch["points"], batch["colors"], batch["mask"])
         proprio, descriptions = batch["proprio"].float(), list(batch["description"])
         language = self.network.language(descriptions)
-        run, head_point, cube_point = self.decode_pass(scene, proprio, language, zoom_centre)
-        features = self._head_features(run, head_point, proprio, descriptions)
+        run, head_point, cube_point = self.decode_pass(scene, proprio, language, descriptions, zoom_centre)
+        features = self.sampled_features(run.head_output.features, head_point)
         with self._precision():
             logits = self.network.heads(features)
         bins = torch.stack([logits["rotation"][:, axis].argmax(-1) for axis in range(3)], dim=-1)

@@ -184,6 +184,11 @@ class StageNetwork(nn.Module):
         self.heatmap = ConvexUpsample(channels, 1, up_ratio=config.patch_size)
 
     def forward(self, images: Tensor, proprio: Tensor, language: Tensor) -> StageOutput:
+        features = self.encode(images, proprio, language)
+        return StageOutput(heatmaps=self.upsample(features), features=features)
+
+    def encode(self, images: Tensor, proprio: Tensor, language: Tensor) -> Tensor:
+        """The token feature maps (B, V, 2 * im_channels, h, w) of the renders."""
         batch, n_views = images.shape[:2]
         grid = self.config.grid
         patches = self.patchify(images.flatten(0, 1))  # (B*V, im, h, w)
@@ -192,6 +197,10 @@ class StageNetwork(nn.Module):
         tokens = torch.cat([patches, proprio_features], dim=-1)
         tokens = tokens + self.image_pos.view(n_views, grid * grid, -1)
         views = self.body(self.fc_in(tokens), self.fc_in(self.language_in(language)), proprio)
-        features = rearrange(self.fc_out(views), "b v (h w) c -> b v c h w", h=grid)
-        heatmaps = self.heatmap(features.flatten(0, 1)).view(batch, n_views, *images.shape[-2:])
-        return StageOutput(heatmaps=heatmaps, features=features)
+        return rearrange(self.fc_out(views), "b v (h w) c -> b v c h w", h=grid)
+
+    def upsample(self, features: Tensor) -> Tensor:
+        """Heatmap logits (B, V, R, R) from token feature maps (B, V, C, h, w) (convex upsampling)."""
+        batch, n_views = features.shape[:2]
+        resolution = self.config.resolution
+        return self.heatmap(features.flatten(0, 1)).view(batch, n_views, resolution, resolution)

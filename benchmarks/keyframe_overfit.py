@@ -1,0 +1,227 @@
+"""The overfit check: does a keyframe policy learn a handful of demos of one task?
+
+Records ``--demos`` training demos of ``--task`` (default ``meat_off_grill``: eight keyframes and a
+pick; one more demo is recorded for the validation loss), trains ``--policy`` (default ``rvt2``)
+with ``--preset`` for ``--steps``, evaluates the last checkpoint, and writes
+``benchmarks/results/keyframe_overfit.json`` (one row per task, policy, budget and demo count,
+stamped with the machine, the date and the training wall time; use one ``--root`` per demo
+count):
+
+- offline, on every distinct training input (the training demos' (input, next keyframe) pairs):
+  the share whose decoded position lies within 1 cm of the target with the right gripper state,
+  for the coarse point, for the fine stage zoomed at the true keyframe (the fine stage alone) and
+  for the whole pipeline; the median position errors; the share with all three rotation bins
+  within one bin; the gripper and collision accuracies. A failure thus says which stage fails;
+- online: success on the training scenes (each training demo's seed and variation) and on
+  ``--episodes`` held-out scenes (seeds from 1000, the comparison's protocol).
+
+Every stage resumes: the recording and the run continue where they stopped.
+
+    python benchmarks/keyframe_overfit.py --root RUNS [--task meat_off_grill] [--policy rvt2]
+        [--demos 10] [--steps 3000] [--episodes 25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import default_collate
+from tqdm import tqdm
+
+from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files, split_per_task
+from aloha_gpa.data.keyframe_episode import read_keyframe_episode
+from aloha_gpa.envs import SUITES
+from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes, run_episode
+from aloha_gpa.evaluation.stats import success_rate
+from aloha_gpa.files import write_json
+from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
+from aloha_gpa.rotation_bins import quaternion_to_bins
+from aloha_gpa.training.checkpoint import read_metadata, read_train_config
+from aloha_gpa.training.config import TrainConfig
+from aloha_gpa.training.loading import load_policy
+from common import (
+    RESULTS_DIR,
+    earlier_results,
+    machine,
+    merge_rows,
+    require_trained,
+    run_command,
+    run_main,
+    today,
+)
+from keyframe_compare import EVAL_SEED, read_curve
+
+WITHIN_M = 0.01
+"""An input counts as solved when its decoded position is this close and its gripper state right."""
+
+
+def record(root: Path, task: str, demos: int) -> Path:
+    """``aloha-gpa generate``: the training demos and one for the validation loss (resumes)."""
+    out = root / "data" / task
+    argv = ["generate", "--task", task, "--episodes", str(demos + 1), "--out", str(out), "--fast-render"]
+    run_command(argv, os.cpu_count() or 1, root / "logs" / "generate.log")
+    return out
+
+
+def train(root: Path, args: argparse.Namespace) -> Path:
+    """Train (or resume) the run to ``--steps``."""
+    name = f"{args.policy}_{args.steps}"
+    run, log = root / "runs" / name, root / "logs" / f"train_{name}.log"
+    threads = os.cpu_count() or 1
+    if (run / "checkpoints" / "last").is_dir():
+        run_command(["train", "--resume", str(run), "--steps", str(args.steps)], threads, log)
+    else:
+        argv = ["train", "--policy", args.policy, "--data", str(root / "data"), "--tasks", args.task]
+        argv += ["--preset", args.preset, "--steps", str(args.steps), "--out", str(run)]
+        run_command(argv, threads, log)
+    require_trained(run, args.steps)
+    return run
+
+
+def run_config(run: Path) -> TrainConfig:
+    path = run / "config.json"
+    return read_train_config(path, read_metadata(path))
+
+
+def training_files(run: Path) -> list[Path]:
+    """The run's training episodes: its data split again with its own fraction and seed."""
+    config = run_config(run)
+    files = keyframe_files([Path(folder) for folder in config.data], config.tasks)
+    return split_per_task(files, config.val_fraction, config.seed)[0]
+
+
+def offline_metrics(policy, files: list[Path], batch_size: int = 8) -> dict[str, Any]:
+    """The per-stage errors on every distinct training input (module docstring)."""
+    config = policy.config
+    dataset = KeyframeDataset(
+        files, cameras=config.cameras, max_points=config.max_points, bounds=config.bounds, task_uniform=False
+    )
+    seen, indices = set(), []
+    for index in range(len(dataset)):
+        _, item = dataset.locate(index)
+        if (item.episode, item.step) not in seen:
+            seen.add((item.episode, item.step))
+            indices.append(index)
+    errors: dict[str, list] = {"coarse": [], "fine": [], "pipeline": []}
+    rotation, gripper, collision = [], [], []
+    for start in tqdm(range(0, len(indices), batch_size), desc="offline", unit="batch"):
+        batch = default_collate([dataset[i] for i in indices[start : start + batch_size]])
+        predicted = policy.predict(batch)
+        fine = policy.predict(batch, zoom_centre=batch["position"])
+        target = batch["position"].numpy()
+        errors["coarse"] += list(np.linalg.norm(predicted.zoom_centre.numpy() - target, axis=1))
+        errors["fine"] += list(np.linalg.norm(fine.position.numpy() - target, axis=1))
+        errors["pipeline"] += list(np.linalg.norm(predicted.position.numpy() - target, axis=1))
+        bins = quaternion_to_bins(batch["quaternion"].double().numpy(), config.rotation_resolution_deg)
+        off = np.abs(predicted.rotation_bins.numpy() - bins) % config.n_bins
+        rotation += list(np.minimum(off, config.n_bins - off).max(axis=1) <= 1)
+        gripper += list(predicted.gripper_open.numpy() == batch["gripper_open"].numpy())
+        collision += list(predicted.ignore_collisions.numpy() == batch["ignore_collisions"].numpy())
+    right_gripper = np.array(gripper)
+    result: dict[str, Any] = {"inputs": len(indices)}
+    for stage, values in errors.items():
+        distances = np.array(values)
+        result[f"{stage}_within_1cm"] = float(np.mean((distances <= WITHIN_M) & right_gripper))
+        result[f"{stage}_median_error_m"] = float(np.median(distances))
+    result |= {
+        "rotation_within_1_bin": float(np.mean(rotation)),
+        "gripper_accuracy": float(np.mean(gripper)),
+        "collision_accuracy": float(np.mean(collision)),
+    }
+    return result
+
+
+def training_scenes(policy, info: dict[str, Any], task: str, files: list[Path]) -> dict[str, Any]:
+    """Success on each training demo's scene (its seed and variation)."""
+    from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
+
+    recorded = info["env"]
+    env = KeyframeEnv(
+        task, cameras=policy.config.cameras, image_size=recorded.image_size, render=recorded.render
+    )
+    records = []
+    for index, path in enumerate(tqdm(files, desc="training scenes", unit="episode")):
+        episode = read_keyframe_episode(path)
+        records.append(
+            run_episode(policy, env, task=task, index=index, seed=episode.seed, variation=episode.variation)
+        )
+    env.close()
+    failures = [record.failure for record in records]
+    return {**success_rate(sum(r.success for r in records), len(records)), "failures": failures}
+
+
+def evaluate(root: Path, run: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The offline metrics, the training scenes and the held-out scenes of the last checkpoint."""
+    policy, info = load_policy(run / "checkpoints" / "last")
+    files = training_files(run)
+    held_out = evaluate_keyframes(
+        policy,
+        info,
+        tasks=[args.task],
+        episodes=args.episodes,
+        seed=EVAL_SEED,
+        journal=root / "evals" / f"{run.name}_{args.episodes}ep.jsonl",
+    )
+    config = run_config(run)
+    return {
+        "task": args.task,
+        "policy": args.policy,
+        "preset": args.preset,
+        "steps": info["step"],
+        "batch_size": config.batch_size,
+        "training_demos": len(files),
+        "train_seconds": read_curve(run)["seconds"],
+        "offline": offline_metrics(policy, files),
+        "training_scenes": training_scenes(policy, info, args.task, files),
+        "held_out": held_out.summary()["tasks"][args.task],
+        "machine": machine(),
+        "date": today(),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--root", type=Path, required=True, help="folder for the data, the run and its evaluation"
+    )
+    parser.add_argument("--task", default="meat_off_grill", choices=SUITES["panda"].tasks)
+    parser.add_argument(
+        "--policy", default="rvt2", choices=[p for p in KEYFRAME_POLICY_NAMES if "gpa" not in p]
+    )
+    parser.add_argument("--demos", type=int, default=10, help="training demos (default: 10)")
+    parser.add_argument("--preset", default="cpu", help="training preset (default: cpu)")
+    parser.add_argument("--steps", type=int, default=3000, help="training steps (default: 3000)")
+    parser.add_argument("--episodes", type=int, default=25, help="held-out episodes (default: 25)")
+    parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="where keyframe_overfit.json goes")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(os.cpu_count() or 1)
+    record(args.root, args.task, args.demos)
+    run = train(args.root, args)
+    row = evaluate(args.root, run, args)
+    path = args.results / "keyframe_overfit.json"
+    earlier = earlier_results(path, {}) or {"rows": []}
+    key = ("task", "policy", "steps", "training_demos")
+    rows = merge_rows([row], earlier["rows"], key=lambda r: tuple(r[k] for k in key))
+    args.results.mkdir(parents=True, exist_ok=True)
+    write_json(path, {"rows": rows})
+    offline, scenes, held = row["offline"], row["training_scenes"], row["held_out"]
+    print(
+        f"{args.policy} on {args.task}, {row['steps']} steps ({row['train_seconds'] / 60:.0f} min): "
+        f"training scenes {scenes['successes']}/{scenes['episodes']}, "
+        f"held-out {held['successes']}/{held['episodes']}; within 1 cm: "
+        f"coarse {offline['coarse_within_1cm']:.0%}, fine alone {offline['fine_within_1cm']:.0%}, "
+        f"pipeline {offline['pipeline_within_1cm']:.0%}; rotation {offline['rotation_within_1_bin']:.0%}, "
+        f"gripper {offline['gripper_accuracy']:.0%}"
+    )
+    return row
+
+
+if __name__ == "__main__":
+    run_main(main)
