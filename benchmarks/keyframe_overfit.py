@@ -1,9 +1,9 @@
 """The overfit check: does a keyframe policy learn a handful of demos of one task?
 
-Records ``--demos`` training demos of ``--task`` (default ``meat_off_grill``: eight keyframes and a
-pick; one more demo is recorded for the validation loss), trains ``--policy`` (default ``rvt2``)
-with ``--preset`` for ``--steps``, evaluates the last checkpoint, and writes
-``benchmarks/results/keyframe_overfit.json`` (one row per task, policy, budget and demo count,
+Records ``--demos`` + 1 demos of ``--task`` (default ``meat_off_grill``: eight keyframes and a
+pick; the run holds out a tenth of them, at least one, for its validation loss), trains
+``--policy`` (default ``rvt2``) with ``--preset`` for ``--steps``, evaluates the last checkpoint,
+and writes ``benchmarks/results/keyframe_overfit.json`` (one row per task, policy, budget and demo count,
 stamped with the machine, the date and the training wall time; use one ``--root`` per demo
 count):
 
@@ -61,7 +61,7 @@ WITHIN_M = 0.01
 
 
 def record(root: Path, task: str, demos: int) -> Path:
-    """``aloha-gpa generate``: the training demos and one for the validation loss (resumes)."""
+    """``aloha-gpa generate``: ``demos`` + 1 demos, a tenth of them for the validation loss (resumes)."""
     out = root / "data" / task
     argv = ["generate", "--task", task, "--episodes", str(demos + 1), "--out", str(out), "--fast-render"]
     run_command(argv, os.cpu_count() or 1, root / "logs" / "generate.log")
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--policy", default="rvt2", choices=[p for p in KEYFRAME_POLICY_NAMES if "gpa" not in p]
     )
-    parser.add_argument("--demos", type=int, default=10, help="training demos (default: 10)")
+    parser.add_argument("--demos", type=int, default=10, help="demos recorded besides one (default: 10)")
     parser.add_argument("--preset", default="cpu", help="training preset (default: cpu)")
     parser.add_argument("--steps", type=int, default=3000, help="training steps (default: 3000)")
     parser.add_argument("--episodes", type=int, default=25, help="held-out episodes (default: 25)")

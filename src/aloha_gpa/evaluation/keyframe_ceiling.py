@@ -50,8 +50,8 @@ class ScriptTimeline:
     @classmethod
     def of(cls, script: ScriptResult, image_every: int = 10) -> ScriptTimeline:
         steps = list(script.keyframe_steps)
-        frames = image_steps(script.frames, steps, image_every)
-        return cls(np.array(steps), np.asarray(script.keyframe_actions), frames, script.frames)
+        images = image_steps(script.frames, steps, image_every)
+        return cls(np.array(steps), np.asarray(script.keyframe_actions), images, script.frames)
 
 
 Pairs = Callable[[KeyframeTimeline, int], list[tuple[int, int]]]
