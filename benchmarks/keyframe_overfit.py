@@ -41,9 +41,8 @@ from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.rotation_bins import quaternion_to_bins
-from aloha_gpa.training.checkpoint import read_metadata, read_train_config
-from aloha_gpa.training.config import TrainConfig
 from aloha_gpa.training.loading import load_policy
+from aloha_gpa.training.trainer import load_run_config
 from common import (
     RESULTS_DIR,
     earlier_results,
@@ -60,12 +59,11 @@ WITHIN_M = 0.01
 """An input counts as solved when its decoded position is this close and its gripper state right."""
 
 
-def record(root: Path, task: str, demos: int) -> Path:
+def record(root: Path, task: str, demos: int) -> None:
     """``aloha-gpa generate``: ``demos`` + 1 demos, a tenth of them for the validation loss (resumes)."""
     out = root / "data" / task
     argv = ["generate", "--task", task, "--episodes", str(demos + 1), "--out", str(out), "--fast-render"]
     run_command(argv, os.cpu_count() or 1, root / "logs" / "generate.log")
-    return out
 
 
 def train(root: Path, args: argparse.Namespace) -> Path:
@@ -83,14 +81,9 @@ def train(root: Path, args: argparse.Namespace) -> Path:
     return run
 
 
-def run_config(run: Path) -> TrainConfig:
-    path = run / "config.json"
-    return read_train_config(path, read_metadata(path))
-
-
 def training_files(run: Path) -> list[Path]:
     """The run's training episodes: its data split again with its own fraction and seed."""
-    config = run_config(run)
+    config = load_run_config(run)
     files = keyframe_files([Path(folder) for folder in config.data], config.tasks)
     return split_per_task(files, config.val_fraction, config.seed)[0]
 
@@ -167,7 +160,7 @@ def evaluate(root: Path, run: Path, args: argparse.Namespace) -> dict[str, Any]:
         seed=EVAL_SEED,
         journal=root / "evals" / f"{run.name}_{args.episodes}ep.jsonl",
     )
-    config = run_config(run)
+    config = load_run_config(run)
     return {
         "task": args.task,
         "policy": args.policy,
