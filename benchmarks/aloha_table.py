@@ -11,11 +11,15 @@ The results file is the table's memory across machines: its rows that the runs u
 cannot rebuild are kept (same plan and seeds), so the matrix can be finished cell by cell in
 sessions whose run folders do not survive; each row says when it was measured.
 
+    python benchmarks/aloha_table.py --root RUNS --next      # the next missing cell, start to end
     python benchmarks/aloha_table.py --root RUNS [--plan paper|smoke] [--tasks ...] [--rates ...]
         [--policies ...] [--seeds ...] [--preset paper] [--jobs 2] [--stage data|...|table]
 
-``--plan paper`` is the matrix of the paper's table (see ``paper_plan``); the filters restrict it.
-``--jobs N`` trains / evaluates N cells side by side, each with ``cores // N`` torch threads.
+``--plan paper`` is the matrix of the paper's table in the order its cells are worth running (see
+``paper_plan``); the filters restrict it. ``--next`` runs only the first selected cell not yet
+finished and rewrites the results file after each of its evaluations, so each row can be
+committed the moment it exists. ``--jobs N`` trains / evaluates N cells side by side, each with
+``cores // N`` torch threads.
 """
 
 from __future__ import annotations
@@ -45,6 +49,11 @@ from common import (
     trained_step,
 )
 
+BUDGETS = {"short": {"steps": 7500, "lr": 2e-4}}
+"""Named training budgets of the table: the preset's model and schedule with these steps and this
+learning rate (network and trunk). ``short``: half the ``cpu`` preset's 15k steps at twice its
+learning rate, so that one cell (training and its evaluations) ends within ~150 minutes on two
+cores (``gpa_ram``: 0.75 s a step on the AVX2 EPYC, ``benchmarks/aloha_step.py``)."""
 EVAL_SEED = 1000
 """Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
 STRIDE = 32
@@ -58,9 +67,12 @@ class Cell:
     Attributes:
         task, control_hz, policy, seed: what is trained (``seed``: the training seed).
         preset: the training preset (``aloha-gpa train --preset``).
-        image_size: the policy's input size; ``None``: the preset's.
-        steps: training steps; ``None``: the preset's full budget.
-        inference: evaluation modes, ``queue`` and/or ``ensemble`` (ACT's m = 0.01).
+        budget: a name of :data:`BUDGETS` (its steps and learning rate), or ``None``: the preset's.
+        image_size: the policy's input size (and the size its demos are recorded at); ``None``:
+            the preset's.
+        steps: training steps, overriding the budget's (probes only).
+        inference: evaluation modes, ``queue`` and/or ``ensemble`` (ACT's m = 0.01, on the
+            ``last`` checkpoint only).
         curve_steps: checkpoints (``step_N``) evaluated for the learning curves.
     """
 
@@ -69,6 +81,7 @@ class Cell:
     policy: str
     seed: int = 0
     preset: str = "cpu"
+    budget: str | None = None
     image_size: tuple[int, int] | None = None
     steps: int | None = None
     inference: tuple[str, ...] = ("queue",)
@@ -77,7 +90,8 @@ class Cell:
     @property
     def name(self) -> str:
         size = "" if self.image_size is None else f"_{self.image_size[0]}x{self.image_size[1]}"
-        return f"{self.policy}_{self.preset}_seed{self.seed}{size}"
+        budget = f"_{self.budget}" if self.budget else ""
+        return f"{self.policy}_{self.preset}{budget}_seed{self.seed}{size}"
 
     @property
     def data_name(self) -> str:
@@ -91,31 +105,45 @@ class Plan:
     name: str
     cells: tuple[Cell, ...]
     demos: int = 50
-    record_size: tuple[int, int] = (240, 320)
-    eval_episodes: int = 200
+    record_size: tuple[int, int] | None = None
+    eval_episodes: int = 100
     curve_episodes: int = 50
     ensemble: float = 0.01
+    ensemble_episodes: int = 50
+    eval_envs: int = 1
     extra_train_flags: tuple[str, ...] = field(default=())
 
 
 def paper_plan() -> Plan:
-    """The matrix of issue 10: 50 Hz all four policies on both tasks; 100 Hz act and gpa_ram;
-    insertion 50 Hz with three seeds for act and gpa_ram (both inference modes, learning curves
-    at 5k and 10k steps); one insertion 50 Hz pair at 240x320 (80 tokens per camera)."""
-    both = ("queue", "ensemble")
-    cells = []
-    for task in ("transfer_cube", "insertion"):
-        for policy in ("act", "ram", "gpa_act", "gpa_ram"):
-            modes = both if policy in ("act", "gpa_ram") else ("queue",)
-            curve = (5000, 10000) if task == "insertion" and policy in ("act", "gpa_ram") else ()
-            cells.append(Cell(task, 50, policy, inference=modes, curve_steps=curve))
-        for policy in ("act", "gpa_ram"):
-            cells.append(Cell(task, 100, policy, inference=both))
-    for seed in (1, 2):
-        for policy in ("act", "gpa_ram"):
-            cells.append(Cell("insertion", 50, policy, seed=seed, inference=both))
-    for policy in ("act", "gpa_ram"):
-        cells.append(Cell("insertion", 50, policy, image_size=(240, 320), inference=both))
+    """The paper's table in the order its cells are worth running (``--next`` takes the first
+    missing one): insertion 50 Hz ``act`` and ``gpa_ram``; insertion 100 Hz, transfer cube 100 Hz
+    and 50 Hz, the same pair; insertion 50 Hz ``ram`` and ``gpa_act``; insertion 50 Hz training
+    seeds 1 and 2 of the pair; 100 Hz ``ram`` and ``gpa_act`` on both tasks (the paper's 100 Hz
+    ablation rows); transfer cube 50 Hz ``ram`` and ``gpa_act``; the insertion pair at 240x320
+    (80 tokens per camera) last. Every cell trains with the ``short`` budget and evaluates its
+    ``step_2500`` and ``step_5000`` checkpoints (a third and two thirds of it) for the learning
+    curves. ACT's temporal ensembling (a policy query every step: ~28 s an insertion episode
+    against ~1 s with the queue) does not fit beside them: it has cells of its own, the insertion
+    50 Hz pair again (the same seeded run, retrained where its folder is gone) on
+    ``ensemble_episodes``, before the 240x320 pair."""
+    pair, ablation = ("act", "gpa_ram"), ("ram", "gpa_act")
+    order = [
+        *(("insertion", 50, p, 0) for p in pair),
+        *(("insertion", 100, p, 0) for p in pair),
+        *(("transfer_cube", 100, p, 0) for p in pair),
+        *(("transfer_cube", 50, p, 0) for p in pair),
+        *(("insertion", 50, p, 0) for p in ablation),
+        *(("insertion", 50, p, seed) for seed in (1, 2) for p in pair),
+        *((task, 100, p, 0) for task in ("insertion", "transfer_cube") for p in ablation),
+        *(("transfer_cube", 50, p, 0) for p in ablation),
+    ]
+
+    def cell(task: str, hz: int, policy: str, seed: int, size: tuple[int, int] | None = None) -> Cell:
+        return Cell(task, hz, policy, seed, budget="short", image_size=size, curve_steps=(2500, 5000))
+
+    cells = [cell(*entry) for entry in order]
+    cells += [Cell("insertion", 50, p, 0, budget="short", inference=("ensemble",)) for p in pair]
+    cells += [cell("insertion", 50, policy, 0, (240, 320)) for policy in pair]
     return Plan("paper", tuple(cells))
 
 
@@ -133,7 +161,9 @@ def smoke_plan() -> Plan:
         )
         for policy in ("act", "gpa_ram")
     )
-    return Plan("smoke", cells, demos=2, record_size=(60, 80), eval_episodes=2, curve_episodes=2)
+    return Plan(
+        "smoke", cells, demos=2, record_size=(60, 80), eval_episodes=2, curve_episodes=2, ensemble_episodes=2
+    )
 
 
 PLANS = {"paper": paper_plan, "smoke": smoke_plan}
@@ -145,8 +175,8 @@ class Layout:
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
 
-    def data(self, cell: Cell) -> Path:
-        return self.root / "data" / cell.data_name
+    def data(self, cell: Cell, record_size: tuple[int, int]) -> Path:
+        return self.root / "data" / f"{cell.data_name}_{record_size[0]}x{record_size[1]}"
 
     def grasp(self, cell: Cell, image_size: tuple[int, int]) -> Path:
         return self.root / "grasp" / f"{cell.data_name}_{image_size[0]}x{image_size[1]}"
@@ -161,8 +191,14 @@ class Layout:
 
 
 def budget_steps(cell: Cell) -> int:
-    """The cell's training budget (the preset's unless the cell says otherwise)."""
-    return cell.steps or int(preset_training(cell.preset)["steps"])
+    """The cell's training steps: its own, else its budget's, else the preset's."""
+    budget = BUDGETS[cell.budget] if cell.budget else {}
+    return cell.steps or budget.get("steps") or int(preset_training(cell.preset)["steps"])
+
+
+def budget_lr(cell: Cell) -> float:
+    """The cell's learning rate (network and trunk): its budget's, else the preset's."""
+    return BUDGETS[cell.budget]["lr"] if cell.budget else float(preset_training(cell.preset)["lr"])
 
 
 def input_size(cell: Cell) -> tuple[int, int]:
@@ -170,12 +206,24 @@ def input_size(cell: Cell) -> tuple[int, int]:
     return cell.image_size or tuple(preset_training(cell.preset)["image_size"])
 
 
+def record_size(plan: Plan, cell: Cell) -> tuple[int, int]:
+    """The size ``cell``'s demos are recorded at: the plan's, else the policy's input size (so
+    that evaluation renders what training fed)."""
+    return plan.record_size or input_size(cell)
+
+
+def data(plan: Plan, layout: Layout, cell: Cell) -> Path:
+    """The folder of ``cell``'s demos."""
+    return layout.data(cell, record_size(plan, cell))
+
+
 def record(plan: Plan, layout: Layout, cells: list[Cell], threads: int) -> None:
-    """50 scripted demos per task and rate (fast rendering at the plan's size), resumably."""
-    for data_name in sorted({c.data_name for c in cells}):
-        cell = next(c for c in cells if c.data_name == data_name)
-        folder = layout.data(cell)
-        size = f"{plan.record_size[0]}x{plan.record_size[1]}"
+    """50 scripted demos per task, rate and size (fast rendering), resumably."""
+    folders = {data(plan, layout, c): c for c in cells}
+    for folder, cell in sorted(folders.items()):
+        data_name = folder.name
+        height, width = record_size(plan, cell)
+        size = f"{height}x{width}"
         argv = [
             "generate",
             "--task",
@@ -198,7 +246,7 @@ def record(plan: Plan, layout: Layout, cells: list[Cell], threads: int) -> None:
         run_command(argv, 1, layout.root / "logs" / f"generate_{data_name}.log")
 
 
-def pretrain(layout: Layout, cells: list[Cell], threads: int) -> None:
+def pretrain(plan: Plan, layout: Layout, cells: list[Cell], threads: int) -> None:
     """One grasp detector per task, rate and input size, for the gpa_* cells."""
     done = set()
     for cell in cells:
@@ -213,7 +261,7 @@ def pretrain(layout: Layout, cells: list[Cell], threads: int) -> None:
         argv = [
             "pretrain-grasp",
             "--data",
-            str(layout.data(cell)),
+            str(data(plan, layout, cell)),
             "--preset",
             cell.preset,
             "--image-size",
@@ -241,11 +289,15 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
         "--policy",
         cell.policy,
         "--data",
-        str(layout.data(cell)),
+        str(data(plan, layout, cell)),
         "--preset",
         cell.preset,
         "--steps",
         str(steps),
+        "--lr",
+        str(budget_lr(cell)),
+        "--lr-backbone",
+        str(budget_lr(cell)),
         "--seed",
         str(cell.seed),
         "--image-size",
@@ -272,12 +324,22 @@ class EvalJob:
 
 
 def eval_jobs(plan: Plan, cells: list[Cell]) -> list[EvalJob]:
+    """Per cell: ``last`` in each inference mode (ensembling, a policy query every step, on fewer
+    episodes); with the queue, ``best`` and the curve checkpoints."""
     jobs = []
     for cell in cells:
-        for checkpoint in ("best", "last"):
-            jobs += [EvalJob(cell, checkpoint, mode, plan.eval_episodes) for mode in cell.inference]
-        jobs += [EvalJob(cell, f"step_{s:07d}", "queue", plan.curve_episodes) for s in cell.curve_steps]
+        for mode in cell.inference:
+            episodes = plan.ensemble_episodes if mode == "ensemble" else plan.eval_episodes
+            jobs.append(EvalJob(cell, "last", mode, episodes))
+        if "queue" in cell.inference:
+            jobs.append(EvalJob(cell, "best", "queue", plan.eval_episodes))
+            jobs += [EvalJob(cell, f"step_{s:07d}", "queue", plan.curve_episodes) for s in cell.curve_steps]
     return jobs
+
+
+def checkpoint_step(checkpoint: Path) -> int:
+    """The training step a checkpoint folder holds."""
+    return json.loads((checkpoint / "config.json").read_text())["step"]
 
 
 def evaluate_job(plan: Plan, layout: Layout, job: EvalJob, threads: int) -> None:
@@ -285,9 +347,18 @@ def evaluate_job(plan: Plan, layout: Layout, job: EvalJob, threads: int) -> None
     out = layout.evaluation(job.cell, job.checkpoint, job.inference, job.episodes)
     if out.is_file():
         return
-    checkpoint = layout.run(job.cell) / "checkpoints" / job.checkpoint
+    checkpoints = layout.run(job.cell) / "checkpoints"
+    checkpoint = checkpoints / job.checkpoint
     if not checkpoint.is_dir():
         raise StageError(f"{checkpoint}: missing; train the cell first")
+    last = layout.evaluation(job.cell, "last", job.inference, job.episodes)
+    same_weights = job.checkpoint == "best" and (
+        checkpoint_step(checkpoint) == checkpoint_step(checkpoints / "last")
+    )
+    if same_weights and last.is_file():  # best is last: its evaluation, not run twice
+        write_json(out, {**json.loads(last.read_text()), "same_as": "last", "minutes": 0.0})
+        print(f"{job.cell.data_name}/{job.cell.name}: best is last, its evaluation reused", flush=True)
+        return
     argv = [
         "eval",
         "--checkpoint",
@@ -296,6 +367,8 @@ def evaluate_job(plan: Plan, layout: Layout, job: EvalJob, threads: int) -> None
         str(job.episodes),
         "--seed",
         str(EVAL_SEED),
+        "--envs",
+        str(plan.eval_envs),
         "--out",
         str(out.with_suffix("")),
     ]
@@ -352,6 +425,8 @@ def row(layout: Layout, job: EvalJob, fps: dict[str, float]) -> dict[str, Any]:
         "control_hz": cell.control_hz,
         "train_seed": cell.seed,
         "preset": cell.preset,
+        "budget": cell.budget,
+        "lr": budget_lr(cell),
         "inference": job.inference,
         "checkpoint": job.checkpoint,
         "steps": checkpoint["step"],
@@ -371,7 +446,7 @@ def row(layout: Layout, job: EvalJob, fps: dict[str, float]) -> dict[str, Any]:
 def row_key(row: dict[str, Any]) -> tuple:
     """What a row measured: the cell, the checkpoint, the inference mode, the episode count."""
     fields = ("policy", "task", "control_hz", "train_seed", "preset", "checkpoint", "inference", "episodes")
-    return (*(row[name] for name in fields), tuple(row["image_size"]))
+    return (*(row[name] for name in fields), tuple(row["image_size"]), row.get("budget"))
 
 
 def table(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> dict[str, Any]:
@@ -406,7 +481,7 @@ def job_key(job: EvalJob) -> tuple:
     """The :func:`row_key` of the row ``job``'s evaluation gives."""
     cell = job.cell
     fields = (cell.policy, cell.task, cell.control_hz, cell.seed, cell.preset, job.checkpoint)
-    return (*fields, job.inference, job.episodes, tuple(input_size(cell)))
+    return (*fields, job.inference, job.episodes, tuple(input_size(cell)), cell.budget)
 
 
 def progress(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> list[dict[str, Any]]:
@@ -425,7 +500,7 @@ def progress(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> li
         states.append(
             {
                 "cell": f"{cell.data_name}/{cell.name}",
-                "demos": len(list(layout.data(cell).glob("episode_*.hdf5"))),
+                "demos": len(list(data(plan, layout, cell).glob("episode_*.hdf5"))),
                 "trained_step": trained_step(layout.run(cell)),
                 "budget_steps": budget_steps(cell),
                 "evaluations": sum(evaluated),
@@ -559,34 +634,71 @@ def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, A
     parser.add_argument(
         "--status", action="store_true", help="print where each selected cell stands and exit (runs nothing)"
     )
+    parser.add_argument(
+        "--next",
+        action="store_true",
+        help="run only the first selected cell that is not finished, start to end, writing the results "
+        "file after each of its evaluations",
+    )
+    parser.add_argument(
+        "--eval-envs", type=int, help="environment processes per evaluation (default: the plan's, 1)"
+    )
     args = parser.parse_args(argv)
     plan, layout = plan or PLANS[args.plan](), Layout(args.root)
     if args.record_size:
         plan = replace(plan, record_size=args.record_size)
+    if args.eval_envs:
+        plan = replace(plan, eval_envs=args.eval_envs)
     cells = select(plan, args)
     name = "aloha_table" if plan.name == "paper" else f"aloha_table_{plan.name}"
+    results = args.results / f"{name}.json"
     if args.status:
-        print_progress(progress(plan, layout, cells, args.results / f"{name}.json"))
+        print_progress(progress(plan, layout, cells, results))
         return {}
+    if args.next:
+        cells = next_cell(plan, layout, cells, results)
+        if not cells:
+            print("every selected cell is finished")
+            return table(plan, layout, [], results)
+        print(f"next cell: {cells[0].data_name}/{cells[0].name}", flush=True)
     stages = ("data", "grasp", "train", "eval", "table")
     last = stages.index(args.stage)
-    threads = max(1, (os.cpu_count() or 1) // args.jobs)
     record(plan, layout, cells, os.cpu_count() or 1)
     if last >= 1:
-        pretrain(layout, cells, os.cpu_count() or 1)
+        pretrain(plan, layout, cells, os.cpu_count() or 1)
     if last >= 2:
         in_parallel(lambda cell, t: train_cell(plan, layout, cell, t), cells, args.jobs)
     if last >= 3:
-        in_parallel(lambda job, t: evaluate_job(plan, layout, job, t), eval_jobs(plan, cells), args.jobs)
-    payload = table(plan, layout, cells, args.results / f"{name}.json")
+
+        def evaluate_and_write(job: EvalJob, threads: int) -> None:
+            evaluate_job(plan, layout, job, threads)
+            if last >= 4 and args.jobs == 1:  # each row persists the moment it exists
+                write_table(table(plan, layout, cells, results), results)
+
+        in_parallel(evaluate_and_write, eval_jobs(plan, cells), args.jobs)
+    payload = table(plan, layout, cells, results)
     if last >= 4:
-        args.results.mkdir(parents=True, exist_ok=True)
-        write_json(args.results / f"{name}.json", payload)
-        if payload["rows"]:
-            plot(payload, args.results / f"{name}.png")
+        write_table(payload, results)
         print_table(payload)
-        print(f"threads per job: {threads}; wrote {args.results / name}.json")
+        threads = max(1, (os.cpu_count() or 1) // args.jobs)
+        print(f"threads per job: {threads}; wrote {results}")
     return payload
+
+
+def next_cell(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> list[Cell]:
+    """The first of ``cells`` (plan order) with an evaluation neither on disk nor committed."""
+    for cell, state in zip(cells, progress(plan, layout, cells, results), strict=True):
+        if state["evaluations"] < state["evaluations_planned"]:
+            return [cell]
+    return []
+
+
+def write_table(payload: dict[str, Any], results: Path) -> None:
+    """The results file and, when it has rows, its plot beside it."""
+    results.parent.mkdir(parents=True, exist_ok=True)
+    write_json(results, payload)
+    if payload["rows"]:
+        plot(payload, results.with_suffix(".png"))
 
 
 if __name__ == "__main__":

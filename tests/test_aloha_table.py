@@ -70,28 +70,88 @@ def test_the_table_resumes_and_skips_what_is_done(tmp_path):
     assert lost.is_file()
 
 
-def test_the_paper_plan_is_the_issue_matrix():
+def test_the_paper_plan_is_the_issue_matrix_in_its_order():
     cells = aloha_table.paper_plan().cells
-    key = {(c.task, c.control_hz, c.policy, c.seed, c.image_size) for c in cells}
+    key = {(c.task, c.control_hz, c.policy, c.seed, c.image_size, c.inference) for c in cells}
     assert len(key) == len(cells)  # no cell twice
+    ensemble = [c for c in cells if c.inference != ("queue",)]
+    assert [(c.task, c.control_hz, c.policy, c.inference) for c in ensemble] == [
+        ("insertion", 50, p, ("ensemble",)) for p in ("act", "gpa_ram")
+    ]  # cells of their own, the same runs as the first two cells
+    aloha = aloha_table.Layout(Path("root"))
+    assert [aloha.run(c) for c in ensemble] == [aloha.run(c) for c in cells[:2]]
+    cells = [c for c in cells if c not in ensemble]
     for task in ("transfer_cube", "insertion"):
-        assert {c.policy for c in cells if (c.task, c.control_hz) == (task, 50)} == {
-            "act",
-            "ram",
-            "gpa_act",
-            "gpa_ram",
-        }
-        assert {c.policy for c in cells if (c.task, c.control_hz) == (task, 100)} == {"act", "gpa_ram"}
+        for hz in (50, 100):
+            policies = {c.policy for c in cells if (c.task, c.control_hz, c.image_size) == (task, hz, None)}
+            assert policies == {"act", "ram", "gpa_act", "gpa_ram"}
+    order = [(c.task, c.control_hz, c.policy, c.seed) for c in cells[:10]]
+    assert order == [
+        ("insertion", 50, "act", 0),
+        ("insertion", 50, "gpa_ram", 0),
+        ("insertion", 100, "act", 0),
+        ("insertion", 100, "gpa_ram", 0),
+        ("transfer_cube", 100, "act", 0),
+        ("transfer_cube", 100, "gpa_ram", 0),
+        ("transfer_cube", 50, "act", 0),
+        ("transfer_cube", 50, "gpa_ram", 0),
+        ("insertion", 50, "ram", 0),
+        ("insertion", 50, "gpa_act", 0),
+    ]
     seeds = {
         (c.policy, c.seed) for c in cells if (c.task, c.control_hz, c.image_size) == ("insertion", 50, None)
     }
     assert {s for p, s in seeds if p in ("act", "gpa_ram")} == {0, 1, 2}
     for cell in cells:
-        assert cell.steps is None and cell.preset == "cpu"  # the preset's full budget, never less
-        assert ("ensemble" in cell.inference) == (cell.policy in ("act", "gpa_ram"))
-    wide = [c for c in cells if c.image_size == (240, 320)]
-    assert {c.policy for c in wide} == {"act", "gpa_ram"} and {c.task for c in wide} == {"insertion"}
-    assert aloha_table.paper_plan().eval_episodes == 200
+        assert cell.steps is None and cell.preset == "cpu" and cell.budget == "short"
+        budget = aloha_table.budget_steps(cell)
+        assert cell.curve_steps == (budget // 3, 2 * budget // 3)  # a third and two thirds
+    wide = cells[-2:]
+    assert {c.policy for c in wide} == {"act", "gpa_ram"} and {c.image_size for c in wide} == {(240, 320)}
+    plan = aloha_table.paper_plan()
+    assert plan.eval_episodes == 100 and plan.curve_episodes == 50 and plan.ensemble_episodes == 50
+    jobs = aloha_table.eval_jobs(plan, ensemble)
+    assert [(j.checkpoint, j.inference, j.episodes) for j in jobs] == [("last", "ensemble", 50)] * 2
+    assert len(aloha_table.eval_jobs(plan, cells[:1])) == 4  # last, best, two curve checkpoints
+    # demos at the policy's input size: the 120x160 cells share a folder, the 240x320 pair has its own
+    layout = aloha_table.Layout(Path("root"))
+    assert aloha_table.data(plan, layout, cells[0]).name == "insertion_50hz_120x160"
+    assert aloha_table.data(plan, layout, wide[0]).name == "insertion_50hz_240x320"
+
+
+def test_next_takes_the_first_cell_not_finished(tmp_path):
+    """``--next``: a cell whose evaluations are all committed is skipped, in plan order."""
+    layout, results = aloha_table.Layout(tmp_path / "root"), tmp_path / "aloha_table_test.json"
+    assert aloha_table.next_cell(PLAN, layout, list(PLAN.cells), results) == [PLAN.cells[0]]
+    rows = [earlier_row("act", "best"), earlier_row("act", "last")]
+    results.write_text(json.dumps({"plan": "test", "eval_seed": aloha_table.EVAL_SEED, "rows": rows}))
+    assert aloha_table.next_cell(PLAN, layout, list(PLAN.cells), results) == [PLAN.cells[1]]
+    rows += [earlier_row("gpa_ram", "best"), earlier_row("gpa_ram", "last")]
+    results.write_text(json.dumps({"plan": "test", "eval_seed": aloha_table.EVAL_SEED, "rows": rows}))
+    assert aloha_table.next_cell(PLAN, layout, list(PLAN.cells), results) == []
+
+
+def test_best_at_the_last_step_reuses_the_last_evaluation(tmp_path, monkeypatch):
+    """Where the lowest validation loss is the last step's, ``best`` holds ``last``'s weights."""
+    layout, cell = aloha_table.Layout(tmp_path), PLAN.cells[0]
+    checkpoints = layout.run(cell) / "checkpoints"
+    for name, step in (("best", 20), ("last", 20), ("step_0000010", 10)):
+        (checkpoints / name).mkdir(parents=True)
+        (checkpoints / name / "config.json").write_text(json.dumps({"step": step}))
+    last = layout.evaluation(cell, "last", "queue", 1)
+    last.parent.mkdir(parents=True)
+    last.write_text(json.dumps({"summary": {"episodes": 1}, "minutes": 3.0}))
+    ran = []
+    monkeypatch.setattr(aloha_table, "run_command", lambda argv, threads, log: ran.append(argv))
+    aloha_table.evaluate_job(PLAN, layout, aloha_table.EvalJob(cell, "best", "queue", 1), threads=1)
+    best = json.loads(layout.evaluation(cell, "best", "queue", 1).read_text())
+    assert ran == [] and best == {"summary": {"episodes": 1}, "minutes": 0.0, "same_as": "last"}
+    (checkpoints / "best" / "config.json").write_text(json.dumps({"step": 10}))  # an earlier best
+    layout.evaluation(cell, "best", "queue", 1).unlink()
+    with pytest.raises(FileNotFoundError):  # the fake command writes nothing
+        aloha_table.evaluate_job(PLAN, layout, aloha_table.EvalJob(cell, "best", "queue", 1), threads=1)
+    assert ran[0][:3] == ["eval", "--checkpoint", str(checkpoints / "best")]
+    assert ran[0][ran[0].index("--envs") + 1] == "1"
 
 
 def fake_run(run: Path, step: int, budget: int) -> None:
