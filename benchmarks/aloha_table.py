@@ -294,10 +294,6 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
         cell.preset,
         "--steps",
         str(steps),
-        "--lr",
-        str(budget_lr(cell)),
-        "--lr-backbone",
-        str(budget_lr(cell)),
         "--seed",
         str(cell.seed),
         "--image-size",
@@ -306,6 +302,8 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
         str(run),
         *plan.extra_train_flags,
     ]
+    if cell.budget:
+        argv += ["--lr", str(budget_lr(cell)), "--lr-backbone", str(budget_lr(cell))]
     if cell.policy.startswith("gpa_"):
         argv += ["--grasp-checkpoint", str(layout.grasp(cell, size))]
     print(f"training {cell.data_name}/{cell.name} ({steps} steps, {threads} threads)", flush=True)
@@ -595,8 +593,8 @@ def select(plan: Plan, args: argparse.Namespace) -> list[Cell]:
         and (args.seeds is None or c.seed in args.seeds)
         and (args.image_size is None or input_size(c) == args.image_size)
     ]
-    if args.preset:
-        cells = [replace(c, preset=args.preset) for c in cells]
+    if args.preset:  # the budgets and their curve checkpoints are the cpu preset's
+        cells = [replace(c, preset=args.preset, budget=None, curve_steps=()) for c in cells]
     return [replace(c, steps=args.steps) if args.steps else c for c in cells]
 
 
@@ -619,7 +617,9 @@ def main(argv: list[str] | None = None, plan: Plan | None = None) -> dict[str, A
         "--record-size", type=parse_size, help="HxW of the recorded demos (default: the plan's)"
     )
     parser.add_argument(
-        "--preset", help="every cell's training preset, e.g. paper on a GPU (default: the plan's)"
+        "--preset",
+        help="every cell's training preset at its full budget, without learning curves, e.g. paper on a "
+        "GPU (default: the plan's)",
     )
     parser.add_argument(
         "--jobs", type=int, default=1, help="cells trained / evaluated side by side (default: 1)"

@@ -1,5 +1,6 @@
 """``benchmarks/aloha_table.py`` skips what is done and resumes what is not (two tiny policies)."""
 
+import argparse
 import json
 import sys
 from collections import Counter
@@ -251,3 +252,28 @@ def test_progress_counts_steps_and_evaluations_done_here_or_committed(tmp_path):
     trained = [(s["trained_step"], s["budget_steps"], s["evaluations"]) for s in states]
     assert trained == [(5, 20, 1), (0, 20, 1)]  # act: best on disk; gpa_ram: last committed
     assert [s["evaluations_planned"] for s in states] == [2, 2]
+
+
+def test_a_budget_sets_the_steps_and_learning_rates(tmp_path, monkeypatch):
+    plan, layout = aloha_table.paper_plan(), aloha_table.Layout(tmp_path)
+    cell, ran = plan.cells[0], []
+
+    def train(argv, threads, log):
+        ran.append(argv)
+        fake_run(layout.run(cell), 7500, 7500)
+
+    monkeypatch.setattr(aloha_table, "run_command", train)
+    aloha_table.train_cell(plan, layout, cell, threads=1)
+    argv = ran[0]
+    assert [argv[argv.index(flag) + 1] for flag in ("--steps", "--lr", "--lr-backbone")] == [
+        "7500",
+        "0.0002",
+        "0.0002",
+    ]
+    assert Path(argv[argv.index("--data") + 1]).name == "insertion_50hz_120x160"
+    # another preset runs at its own full budget: no budget, no curve checkpoints of the cpu one
+    args = argparse.Namespace(
+        tasks=None, rates=None, policies=None, seeds=None, image_size=None, preset="paper", steps=None
+    )
+    cells = aloha_table.select(plan, args)
+    assert all(c.preset == "paper" and c.budget is None and c.curve_steps == () for c in cells)
