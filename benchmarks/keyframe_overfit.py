@@ -18,7 +18,10 @@ count):
 Every stage resumes: the recording and the run continue where they stopped.
 
     python benchmarks/keyframe_overfit.py --root RUNS [--task meat_off_grill] [--policy rvt2]
-        [--demos 10] [--steps 3000] [--episodes 25]
+        [--demos 10] [--steps 3000] [--episodes 25] [--view-resolution 96] [--lr 1e-3]
+
+``--view-resolution`` and ``--lr`` make it a probe of the preset: the run folder and the row name
+them.
 """
 
 from __future__ import annotations
@@ -66,9 +69,16 @@ def record(root: Path, task: str, demos: int) -> None:
     run_command(argv, os.cpu_count() or 1, root / "logs" / "generate.log")
 
 
+def run_name(args: argparse.Namespace) -> str:
+    """``{policy}_{steps}``, with the probe's view size and learning rate where they are set."""
+    resolution = f"_{args.view_resolution}px" if args.view_resolution else ""
+    lr = f"_lr{args.lr:g}" if args.lr else ""
+    return f"{args.policy}_{args.steps}{resolution}{lr}"
+
+
 def train(root: Path, args: argparse.Namespace) -> Path:
     """Train (or resume) the run to ``--steps``."""
-    name = f"{args.policy}_{args.steps}"
+    name = run_name(args)
     run, log = root / "runs" / name, root / "logs" / f"train_{name}.log"
     threads = os.cpu_count() or 1
     if (run / "checkpoints" / "last").is_dir():
@@ -76,6 +86,10 @@ def train(root: Path, args: argparse.Namespace) -> Path:
     else:
         argv = ["train", "--policy", args.policy, "--data", str(root / "data"), "--tasks", args.task]
         argv += ["--preset", args.preset, "--steps", str(args.steps), "--out", str(run)]
+        if args.view_resolution:
+            argv += ["--view-resolution", str(args.view_resolution)]
+        if args.lr:
+            argv += ["--lr", str(args.lr)]
         run_command(argv, threads, log)
     require_trained(run, args.steps)
     return run
@@ -167,6 +181,8 @@ def evaluate(root: Path, run: Path, args: argparse.Namespace) -> dict[str, Any]:
         "preset": args.preset,
         "steps": info["step"],
         "batch_size": config.batch_size,
+        "lr": config.lr,
+        "view_resolution": config.model.resolution,
         "training_demos": len(files),
         "train_seconds": read_curve(run)["seconds"],
         "offline": offline_metrics(policy, files),
@@ -192,6 +208,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--preset", default="cpu", help="training preset (default: cpu)")
     parser.add_argument("--steps", type=int, default=3000, help="training steps (default: 3000)")
     parser.add_argument("--episodes", type=int, default=25, help="held-out episodes (default: 25)")
+    parser.add_argument(
+        "--view-resolution", type=int, metavar="PX", help="virtual view side (default: the preset's)"
+    )
+    parser.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
     parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="where keyframe_overfit.json goes")
     args = parser.parse_args(argv)
     torch.set_num_threads(os.cpu_count() or 1)
@@ -200,8 +220,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     row = evaluate(args.root, run, args)
     path = args.results / "keyframe_overfit.json"
     earlier = earlier_results(path, {}) or {"rows": []}
-    key = ("task", "policy", "steps", "training_demos")
-    rows = merge_rows([row], earlier["rows"], key=lambda r: tuple(r[k] for k in key))
+    key = ("task", "policy", "steps", "training_demos", "view_resolution", "lr")
+    defaults = {"view_resolution": 64, "lr": 3e-4}  # the cpu preset's, of rows written before the probes
+    rows = merge_rows([row], earlier["rows"], key=lambda r: tuple(r.get(k, defaults.get(k)) for k in key))
     args.results.mkdir(parents=True, exist_ok=True)
     write_json(path, {"rows": rows})
     offline, scenes, held = row["offline"], row["training_scenes"], row["held_out"]

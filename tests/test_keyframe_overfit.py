@@ -1,5 +1,6 @@
 """``benchmarks/keyframe_overfit.py``: the offline metric counts what it says."""
 
+import argparse
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -43,3 +44,10 @@ def test_offline_metric_of_a_perfect_fine_stage(keyframe_tasks):
     assert metrics["pipeline_within_1cm"] == metrics["fine_within_1cm"] == 1.0
     assert metrics["coarse_within_1cm"] == 0.0 and abs(metrics["coarse_median_error_m"] - 0.02) < 1e-6
     assert metrics["rotation_within_1_bin"] == metrics["gripper_accuracy"] == 1.0
+
+
+def test_a_probe_names_its_run_by_what_it_changes():
+    args = argparse.Namespace(policy="rvt2", steps=3000, view_resolution=None, lr=None)
+    assert keyframe_overfit.run_name(args) == "rvt2_3000"
+    args.view_resolution, args.lr = 96, 1e-3
+    assert keyframe_overfit.run_name(args) == "rvt2_3000_96px_lr0.001"

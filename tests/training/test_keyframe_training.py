@@ -105,6 +105,8 @@ def test_eval_of_an_aloha_checkpoint_rejects_tasks(data_folder, tmp_path, capsys
     [
         (["--policy", "act", "--tasks", "open_drawer"], "--tasks: applies to the keyframe policies"),
         (["--policy", "rvt2", "--tasks", "close_jar"], "tasks: no episodes of ['close_jar']"),
+        (["--policy", "act", "--view-resolution", "96"], "--view-resolution: applies to the keyframe"),
+        (["--policy", "rvt2", "--view-resolution", "18"], "StageConfig.resolution: 18 is not divisible"),
     ],
 )
 def test_train_errors_are_one_line(keyframe_tasks, tmp_path, capsys, arguments, message):

@@ -93,6 +93,13 @@ def _add_keyframe_options(train: argparse.ArgumentParser) -> None:
     train.add_argument(
         "--clip-weights", help="keyframe policies: a local CLIP RN50 weights file (default: none)"
     )
+    train.add_argument(
+        "--view-resolution",
+        type=int,
+        metavar="PX",
+        help="keyframe policies: side of the rendered virtual views, a multiple of the patch size "
+        "(default: the preset's; cpu 64, paper 224)",
+    )
 
 
 def _add_pretrain_grasp(commands: argparse._SubParsersAction) -> None:
@@ -205,6 +212,8 @@ def _check_train_args(args: argparse.Namespace) -> None:
         raise ValueError(f"--data: {args.policy} trains on one folder, got {len(args.data)}")
     if not keyframe and args.tasks != ["all"]:
         raise ValueError(f"--tasks: applies to the keyframe policies {list(KEYFRAME_POLICY_NAMES)}")
+    if not keyframe and args.view_resolution is not None:
+        raise ValueError(f"--view-resolution: applies to the keyframe policies {list(KEYFRAME_POLICY_NAMES)}")
 
 
 def _keyframe_config(args: argparse.Namespace) -> TrainConfig:
@@ -214,6 +223,7 @@ def _keyframe_config(args: argparse.Namespace) -> TrainConfig:
     tasks = None if args.tasks == ["all"] else args.tasks
     out = args.out or Path("runs") / f"{args.policy}_{args.data[0].name}"
     model = {"mixer": args.ram_mixer, "language": args.language, "clip_weights": args.clip_weights}
+    model["resolution"] = args.view_resolution
     grasp = str(args.grasp_checkpoint) if args.grasp_checkpoint else None
     if args.pretrain_grasp and args.policy.startswith("gpa_") and grasp is None:
         grasp = str(_pretrain_keyframe_grasp(args, Path(out) / "grasp"))  # the preset's schedule
