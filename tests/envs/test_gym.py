@@ -85,3 +85,48 @@ def test_terminated_at_success_unless_turned_off(terminate):
     _, reward, terminated, truncated, info = env.step(driver.action())
     assert reward == 4.0 and info["is_success"] and info["stage"] == 4
     assert terminated is terminate and not truncated
+
+
+@pytest.mark.parametrize("obs_type", ["pixels", "pixels_agent_pos"])
+@pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
+def test_gym_aloha_layouts_match_gym_aloha_itself(task, obs_type):
+    """``obs_type``: the observation space equals gym-aloha's ``AlohaEnv`` one for the same task and
+    image size, every observation lies in it, ``info["is_success"]`` comes with every step, and
+    gymnasium's checker passes."""
+    from gym_aloha.env import AlohaEnv
+
+    height, width = SMALL
+    theirs = AlohaEnv(task, obs_type=obs_type, observation_height=height, observation_width=width)
+    env = gymnasium.make(envs.GYM_IDS[task], obs_type=obs_type, image_size=SMALL, render_mode="rgb_array")
+    assert env.observation_space == theirs.observation_space
+    observation, info = env.reset(seed=0)
+    assert theirs.observation_space.contains(observation) and info["is_success"] is False
+    dm_observation = env.unwrapped.dm_control_env.task.get_observation(env.unwrapped.dm_control_env.physics)
+    pixels = observation["pixels"] if obs_type == "pixels_agent_pos" else observation
+    np.testing.assert_array_equal(pixels["top"], dm_observation["images"]["top"])
+    if obs_type == "pixels_agent_pos":
+        np.testing.assert_array_equal(observation["agent_pos"], dm_observation["qpos"])
+    for _ in range(3):
+        observation, _, _, _, info = env.step(env.action_space.sample())
+        assert theirs.observation_space.contains(observation) and isinstance(info["is_success"], bool)
+    assert env.unwrapped.metadata["render_fps"] == 50
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=".*symmetric and normalized space")
+        check_env(env.unwrapped, skip_render_check=False)
+    env.close()
+    theirs.close()
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ({"task": "insertion", "obs_type": "state"}, r"obs_type: 'state'; allowed: \[None, 'pixels'"),
+        ({"task": "insertion", "obs_type": "pixels", "cameras": ()}, "obs_type: gym-aloha's layouts need"),
+    ],
+)
+def test_gym_aloha_layouts_refuse_what_they_cannot_show(settings, message):
+    from aloha_gpa.envs.gym_env import SuiteGymEnv
+
+    with pytest.raises(ValueError, match=message):
+        SuiteGymEnv(**settings)

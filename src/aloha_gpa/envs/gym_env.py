@@ -2,6 +2,8 @@
 
 Spaces come from the environment's dm_env specs (uint8 arrays -> [0, 255] boxes, bounded arrays
 -> their bounds, other arrays -> unbounded float boxes); ``info`` from the task's ``progress``.
+``obs_type`` gives ALOHA tasks gym-aloha's observation layouts instead, so code written for
+gym-aloha (LeRobot's ``lerobot-eval`` among it) runs on these environments unchanged.
 """
 
 from __future__ import annotations
@@ -20,6 +22,12 @@ from aloha_gpa import batch as keys
 from aloha_gpa.envs.config import EnvConfig
 from aloha_gpa.envs.rendering import CameraRig
 
+OBS_TYPES = ("pixels", "pixels_agent_pos")
+"""gym-aloha's observation layouts: ``pixels`` is ``{camera: HxWx3 uint8}``, ``pixels_agent_pos``
+is ``{"pixels": {camera: ...}, "agent_pos": qpos}``."""
+AGENT_POS_BOUND = 1000.0
+"""gym-aloha's bound of its ``agent_pos`` box."""
+
 
 def space_from_spec(spec: Any) -> spaces.Space | None:
     """The gymnasium space of a (nested) dm_env spec; ``None`` for an empty dict."""
@@ -36,6 +44,20 @@ def space_from_spec(spec: Any) -> spaces.Space | None:
     return spaces.Box(-np.inf, np.inf, shape=spec.shape, dtype=np.float64)
 
 
+def _checked_obs_type(obs_type: str | None, config: EnvConfig) -> str | None:
+    """``obs_type`` if the task can show it (one-line errors otherwise)."""
+    if obs_type is None:
+        return None
+    if obs_type not in OBS_TYPES:
+        raise ValueError(f"obs_type: {obs_type!r}; allowed: {[None, *OBS_TYPES]}")
+    if config.suite.name != "aloha" or not config.cameras:
+        raise ValueError(
+            f"obs_type: gym-aloha's layouts need an ALOHA task with cameras; got {config.task!r} "
+            f"with cameras {list(config.cameras)}"
+        )
+    return obs_type
+
+
 class SuiteGymEnv(gymnasium.Env):
     """One task of any suite behind gymnasium's API.
 
@@ -46,6 +68,8 @@ class SuiteGymEnv(gymnasium.Env):
     ``terminate_on_success=False``); ``truncated`` at the time limit. ``info`` holds ``stage``,
     ``max_stage``, ``is_success`` and ``is_strict_success``. ``render_mode="rgb_array"`` renders
     ``render_camera`` (default: the first camera, else the suite's default camera).
+    ``obs_type`` (ALOHA tasks, with cameras): one of :data:`OBS_TYPES`, gym-aloha's layouts of the
+    same images and joint positions; ``None`` keeps the dm_control dict.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -58,6 +82,7 @@ class SuiteGymEnv(gymnasium.Env):
         terminate_on_success: bool = True,
         render_mode: str | None = None,
         render_camera: str | None = None,
+        obs_type: str | None = None,
         **settings: Any,
     ) -> None:
         if (config is None) == (task is None) or (config is not None and settings):
@@ -65,6 +90,7 @@ class SuiteGymEnv(gymnasium.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r}; allowed: [None, 'rgb_array']")
         self.config = config if config is not None else EnvConfig(task, **settings)
+        self.obs_type = _checked_obs_type(obs_type, self.config)
         self._env = self.config.suite.build(self.config)
         self.task_name = self.config.task
         self.terminate_on_success = terminate_on_success
@@ -79,7 +105,19 @@ class SuiteGymEnv(gymnasium.Env):
             self._env.physics.model.ptr, (camera,), self.config.image_size, self.config.render
         )
         self.action_space = space_from_spec(self._env.action_spec())
-        self.observation_space = space_from_spec(self._env.observation_spec())
+        self.observation_space = self._observation_space()
+
+    def _observation_space(self) -> spaces.Space:
+        """The dm_control spec's space, or the ``obs_type`` layout's."""
+        dm_space = space_from_spec(self._env.observation_spec())
+        if self.obs_type is None:
+            return dm_space
+        pixels = dm_space[keys.IMAGES]
+        if self.obs_type == "pixels":
+            return pixels
+        shape = dm_space[keys.QPOS].shape
+        agent_pos = spaces.Box(-AGENT_POS_BOUND, AGENT_POS_BOUND, shape=shape, dtype=np.float64)
+        return spaces.Dict({"pixels": pixels, "agent_pos": agent_pos})
 
     @property
     def render_images(self) -> bool:
@@ -100,6 +138,10 @@ class SuiteGymEnv(gymnasium.Env):
 
     def _observation(self, time_step: dm_env.TimeStep) -> dict[str, Any]:
         observation = dict(time_step.observation)
+        if self.obs_type == "pixels":
+            return dict(observation[keys.IMAGES])
+        if self.obs_type == "pixels_agent_pos":
+            return {"pixels": dict(observation[keys.IMAGES]), "agent_pos": observation[keys.QPOS]}
         if not observation.get(keys.IMAGES, True):
             del observation[keys.IMAGES]
         return observation
