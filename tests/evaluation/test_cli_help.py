@@ -7,7 +7,7 @@ import pytest
 
 from aloha_gpa.cli import build_parser, main
 
-COMMANDS = ("generate", "inspect", "train", "pretrain-grasp", "eval", "view", "fps")
+COMMANDS = ("generate", "inspect", "export-lerobot", "train", "pretrain-grasp", "eval", "view", "fps")
 
 
 def subcommands():

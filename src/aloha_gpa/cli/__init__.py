@@ -1,7 +1,7 @@
 """The ``aloha-gpa`` command: each subcommand parses its arguments and calls one library function.
 
-One module per command group: ``data`` (generate, inspect), ``training`` (train, pretrain-grasp),
-``evaluation`` (eval), ``viz`` (view), ``speed`` (fps).
+One module per command group: ``data`` (generate, inspect, export-lerobot), ``training`` (train,
+pretrain-grasp), ``evaluation`` (eval), ``viz`` (view), ``speed`` (fps).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""``aloha-gpa generate`` and ``aloha-gpa inspect``: recording demonstrations and reading them."""
+"""``aloha-gpa generate``, ``inspect`` and ``export-lerobot``: recording demonstrations, reading
+them, and writing them as a LeRobotDataset."""
 
 from __future__ import annotations
 
@@ -18,13 +19,21 @@ DEFAULT_EPISODES = {"aloha": 50, "panda": 100}
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
-    """Register ``generate`` and ``inspect``."""
+    """Register ``generate``, ``inspect`` and ``export-lerobot``."""
     _add_generate(commands)
     parser = commands.add_parser(
         "inspect", help="summarise episode files or folders", formatter_class=HelpFormatter
     )
     parser.add_argument("paths", nargs="+", type=Path, metavar="PATH", help="episode files or data folders")
     parser.set_defaults(run=_run_inspect)
+    parser = commands.add_parser(
+        "export-lerobot",
+        help="write an ALOHA recording as a LeRobotDataset (v3.0 layout)",
+        formatter_class=HelpFormatter,
+    )
+    parser.add_argument("data", type=Path, metavar="DATA", help="ALOHA recording folder (aloha-gpa generate)")
+    parser.add_argument("out", type=Path, metavar="OUT", help="dataset folder to create (new or empty)")
+    parser.set_defaults(run=_run_export_lerobot)
 
 
 def _add_generate(commands: argparse._SubParsersAction) -> None:
@@ -228,3 +237,13 @@ def _inspect_keyframe_files(files: list[Path]) -> None:
         )
         print(f"{'':<20} {episode.descriptions[0]!r}")
     print(f"{len(files)} keyframe episodes, {total / 1e6:.1f} MB")
+
+
+def _run_export_lerobot(args: argparse.Namespace) -> None:
+    from aloha_gpa.data.lerobot_export import export_lerobot
+
+    summary = export_lerobot(args.data, args.out)
+    print(
+        f"wrote {summary.episodes} episodes ({summary.frames} frames; videos of "
+        f"{', '.join(summary.cameras)}) as a LeRobotDataset v3.0 to {summary.out}"
+    )
