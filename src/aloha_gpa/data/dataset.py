@@ -13,7 +13,7 @@ from torch.utils.data import Dataset
 from aloha_gpa import batch
 from aloha_gpa.data import schema
 from aloha_gpa.data.episode import read_episode
-from aloha_gpa.data.frames import DEFAULT_MEMORY_BUDGET, FrameStore
+from aloha_gpa.data.frames import DEFAULT_MEMORY_BUDGET, FrameStore, MemoryFrames
 from aloha_gpa.data.grasps import GripperKinematics, grasp_events
 from aloha_gpa.envs.aloha.constants import ARMS
 from aloha_gpa.geometry import POSE_SIZE
@@ -28,11 +28,17 @@ def split_episodes(
     paths = sorted((Path(p) for p in paths), key=schema.episode_sort_key)
     if not paths:
         raise ValueError("paths: expected at least one episode file")
-    order = np.random.default_rng(seed).permutation(len(paths))
-    n_val = min(max(round(val_fraction * len(paths)), int(val_fraction > 0)), len(paths) - 1)
-    val = [paths[i] for i in sorted(order[:n_val])]  # both in index order, as ``paths``
-    train = [paths[i] for i in sorted(order[n_val:])]
-    return train, val
+    train, val = split_indices(len(paths), val_fraction=val_fraction, seed=seed)
+    return [paths[i] for i in train], [paths[i] for i in val]
+
+
+def split_indices(n: int, *, val_fraction: float = 0.2, seed: int = 0) -> tuple[list[int], list[int]]:
+    """:func:`split_episodes` on episode positions ``0 .. n-1`` (a LeRobotDataset's episodes)."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction: expected a value in [0, 1), got {val_fraction}")
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = min(max(round(val_fraction * n), int(val_fraction > 0)), n - 1)
+    return sorted(int(i) for i in order[n_val:]), sorted(int(i) for i in order[:n_val])  # index order
 
 
 class DemoDataset(Dataset):
@@ -63,13 +69,39 @@ class DemoDataset(Dataset):
     ) -> None:
         if chunk_size < 1:
             raise ValueError(f"chunk_size: expected >= 1, got {chunk_size}")
-        self.chunk_size = chunk_size
-        self.frames = FrameStore(
+        frames = FrameStore(
             paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
         )
-        episodes = [read_episode(p, cameras=()) for p in self.frames.paths]
-        self.qpos = [torch.from_numpy(e.qpos.astype(np.float32)) for e in episodes]
-        self.actions = [torch.from_numpy(e.action.astype(np.float32)) for e in episodes]
+        episodes = [read_episode(p, cameras=()) for p in frames.paths]
+        self._set(frames, [e.qpos for e in episodes], [e.action for e in episodes], chunk_size)
+
+    @classmethod
+    def from_arrays(
+        cls,
+        frames: MemoryFrames,
+        qpos: Sequence[np.ndarray],
+        actions: Sequence[np.ndarray],
+        *,
+        chunk_size: int,
+    ) -> DemoDataset:
+        """The same items from episodes already in memory (a LeRobotDataset's), not from files."""
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size: expected >= 1, got {chunk_size}")
+        dataset = cls.__new__(cls)
+        dataset._set(frames, qpos, actions, chunk_size)
+        return dataset
+
+    def _set(
+        self,
+        frames: FrameStore | MemoryFrames,
+        qpos: Sequence[np.ndarray],
+        actions: Sequence[np.ndarray],
+        chunk_size: int,
+    ) -> None:
+        self.chunk_size = chunk_size
+        self.frames = frames
+        self.qpos = [torch.from_numpy(np.asarray(q, np.float32)) for q in qpos]
+        self.actions = [torch.from_numpy(np.asarray(a, np.float32)) for a in actions]
         self.index = [(e, t) for e, length in enumerate(self.frames.lengths) for t in range(length)]
 
     def describe(self) -> str:

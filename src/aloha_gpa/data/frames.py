@@ -119,3 +119,38 @@ class FrameStore:
         state = dict(self.__dict__)
         state["_handles"] = {}  # h5py handles cannot be pickled; workers reopen them
         return state
+
+
+class MemoryFrames:
+    """Frames already decoded into memory, served as :class:`FrameStore` serves them (a
+    LeRobotDataset's frames, decoded from its videos).
+
+    Args:
+        episodes: per episode, (T, n_cameras, 3, h, w) uint8.
+        cameras: the cameras of axis 1, in order.
+        source: where the frames came from, for ``describe()``.
+    """
+
+    strategy = "memory"
+
+    def __init__(self, episodes: Sequence[torch.Tensor], cameras: Sequence[str], source: str) -> None:
+        self._frames = list(episodes)
+        self.cameras = tuple(cameras)
+        self.source = source
+        self.lengths = [len(frames) for frames in self._frames]
+        self.image_size = tuple(self._frames[0].shape[-2:]) if self._frames else (0, 0)
+
+    @property
+    def memory_bytes(self) -> int:
+        return sum(f.numel() for f in self._frames)
+
+    def describe(self) -> str:
+        size = "x".join(map(str, self.image_size))
+        return (
+            f"{len(self._frames)} episodes, {sum(self.lengths)} frames of {self.cameras} at {size}, "
+            f"decoded from {self.source} into memory ({self.memory_bytes / 1e6:.0f} MB)"
+        )
+
+    def frame(self, episode: int, t: int) -> torch.Tensor:
+        """Frame ``t`` of episode ``episode``: (n_cameras, 3, h, w) uint8."""
+        return self._frames[episode][t]

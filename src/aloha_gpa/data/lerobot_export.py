@@ -38,10 +38,10 @@ from tqdm import tqdm
 
 from aloha_gpa.data.episode import Episode, EpisodeFormatError, read_episode, summarize_episode
 from aloha_gpa.data.keyframe_episode import is_keyframe_file
+from aloha_gpa.data.lerobot_format import CODEBASE_VERSION, TASK_SENTENCES, video_key
 from aloha_gpa.data.recordings import episode_files, read_recording
 from aloha_gpa.envs.aloha.constants import JOINT_NAMES
 
-CODEBASE_VERSION = "v3.0"
 ROBOT_TYPE = "aloha"
 CHUNKS_SIZE = 1000
 """Files per chunk folder."""
@@ -53,12 +53,6 @@ EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
 VIDEO_CODEC, PIXEL_FORMAT, KEYFRAME_INTERVAL, CRF = "libx264", "yuv420p", 2, 30
 """LeRobot's encoder settings (its default codec is AV1; H.264 is what imageio-ffmpeg ships)."""
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
-TASK_SENTENCES = {
-    "transfer_cube": "Pick up the cube with the right arm and hand it over to the left arm.",
-    "insertion": "Grasp the socket with the left arm and the peg with the right arm, "
-    "then insert the peg into the socket in mid-air.",
-}
-"""ALOHA recordings hold no task description: the sentence each task is exported with."""
 INDEX_FEATURES = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
@@ -130,11 +124,6 @@ def read_source(folder: str | os.PathLike) -> Source:
         )
     has_reward = read_episode(files[0], cameras=()).reward is not None
     return Source(folder, files, env.control_hz, env.task, first.cameras, first.image_size, has_reward)
-
-
-def video_key(camera: str) -> str:
-    """The LeRobot feature name of a camera."""
-    return f"observation.images.{camera}"
 
 
 def features(source: Source) -> dict[str, dict[str, Any]]:

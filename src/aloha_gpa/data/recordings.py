@@ -72,9 +72,13 @@ def read_recording(folder: str | os.PathLike, *, minimum: int = 2) -> Recording:
     """The recording of a data folder with at least ``minimum`` episodes.
 
     Read from ``manifest.json``, else from the first episode's metadata (its render look is then
-    unknown and taken as the default).
+    unknown and taken as the default); a LeRobotDataset folder's from its ``meta/info.json``.
     """
+    from aloha_gpa.data.lerobot_dataset import is_lerobot_folder  # (it imports this module)
+
     folder = Path(folder)
+    if is_lerobot_folder(folder):
+        return _lerobot_recording(folder, minimum)
     files = episode_files(folder, minimum=minimum)
     path = folder / MANIFEST
     if path.is_file():
@@ -92,3 +96,15 @@ def read_recording(folder: str | os.PathLike, *, minimum: int = 2) -> Recording:
         env = EnvConfig(info.task, control_hz=info.control_hz, cameras=summary.cameras,
                         image_size=summary.image_size, physics=info.physics)  # fmt: skip
     return Recording(folder, env, len(files))
+
+
+def _lerobot_recording(folder: Path, minimum: int) -> Recording:
+    """The recording of a LeRobotDataset folder (its env inferred; render look and physics default)."""
+    from aloha_gpa.data.lerobot_dataset import read_lerobot_folder
+
+    data = read_lerobot_folder(folder)
+    if len(data.episodes) < minimum:
+        raise EpisodeFormatError(
+            f"{folder}: expected at least {minimum} episode(s), found {len(data.episodes)}"
+        )
+    return Recording(folder, data.env, len(data.episodes))

@@ -22,9 +22,16 @@ def normalization_stats(paths: Sequence[str | os.PathLike]) -> dict[str, np.ndar
     if not paths:
         raise ValueError("paths: expected at least one training episode")
     episodes = [read_episode(p, cameras=()) for p in paths]
+    return array_stats([e.qpos for e in episodes], [e.action for e in episodes])
+
+
+def array_stats(qpos: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
+    """:func:`normalization_stats` of episodes given as arrays (a LeRobotDataset's)."""
+    if not qpos:
+        raise ValueError("qpos: expected at least one training episode")
     stats = {}
-    for name in ("qpos", "action"):
-        values = np.concatenate([getattr(e, name) for e in episodes]).astype(np.float64)
+    for name, arrays in (("qpos", qpos), ("action", actions)):
+        values = np.concatenate(list(arrays)).astype(np.float64)
         stats[f"{name}_mean"] = values.mean(0)
         stats[f"{name}_std"] = np.maximum(values.std(0), MIN_STD)
     return stats

@@ -30,6 +30,7 @@ from aloha_gpa.data import (
 )
 from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files, split_per_task
 from aloha_gpa.data.keyframe_recording import KeyframeRecording, read_keyframe_recording
+from aloha_gpa.data.lerobot_dataset import is_lerobot_folder, lerobot_demo_sets
 from aloha_gpa.models import Normalizer, build_policy
 from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config, mismatched_fields
 from aloha_gpa.models.discrete.policy import KeyframePolicy, is_gpa
@@ -82,10 +83,14 @@ class ChunkFamily:
             raise ValueError(
                 f"cameras: {missing} not recorded in {config.data} (has {list(recording.env.cameras)})"
             )
+        chunk, size = config.model.act.chunk_size, config.image_size
+        if is_lerobot_folder(config.data):  # frames decoded from its videos, held in memory
+            sets = lerobot_demo_sets(config.data, chunk_size=chunk, cameras=tuple(cameras), image_size=size,
+                                     val_fraction=config.val_fraction, seed=config.seed)  # fmt: skip
+            return TrainingData(sets.train, sets.val, Normalizer.from_stats(sets.stats))
         train_files, val_files = split_episodes(
             episode_files(config.data, minimum=2), val_fraction=config.val_fraction, seed=config.seed
         )
-        chunk, size = config.model.act.chunk_size, config.image_size
         return TrainingData(
             DemoDataset(train_files, chunk_size=chunk, cameras=cameras, image_size=size),
             DemoDataset(val_files, chunk_size=chunk, cameras=cameras, image_size=size),
