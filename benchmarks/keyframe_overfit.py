@@ -221,8 +221,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     path = args.results / "keyframe_overfit.json"
     earlier = earlier_results(path, {}) or {"rows": []}
     key = ("task", "policy", "steps", "training_demos", "view_resolution", "lr")
-    defaults = {"view_resolution": 64, "lr": 3e-4}  # the cpu preset's, of rows written before the probes
-    rows = merge_rows([row], earlier["rows"], key=lambda r: tuple(r.get(k, defaults.get(k)) for k in key))
+    rows = merge_rows([row], earlier["rows"], key=lambda r: tuple(r[k] for k in key))
     args.results.mkdir(parents=True, exist_ok=True)
     write_json(path, {"rows": rows})
     offline, scenes, held = row["offline"], row["training_scenes"], row["held_out"]

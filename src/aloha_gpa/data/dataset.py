@@ -67,8 +67,6 @@ class DemoDataset(Dataset):
         in_memory: bool | None = None,
         memory_budget: int = DEFAULT_MEMORY_BUDGET,
     ) -> None:
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size: expected >= 1, got {chunk_size}")
         frames = FrameStore(
             paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
         )
@@ -85,8 +83,6 @@ class DemoDataset(Dataset):
         chunk_size: int,
     ) -> DemoDataset:
         """The same items from episodes already in memory (a LeRobotDataset's), not from files."""
-        if chunk_size < 1:
-            raise ValueError(f"chunk_size: expected >= 1, got {chunk_size}")
         dataset = cls.__new__(cls)
         dataset._set(frames, qpos, actions, chunk_size)
         return dataset
@@ -98,6 +94,8 @@ class DemoDataset(Dataset):
         actions: Sequence[np.ndarray],
         chunk_size: int,
     ) -> None:
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size: expected >= 1, got {chunk_size}")
         self.chunk_size = chunk_size
         self.frames = frames
         self.qpos = [torch.from_numpy(np.asarray(q, np.float32)) for q in qpos]

@@ -25,7 +25,7 @@ from aloha_gpa.data.dataset import DemoDataset, split_indices
 from aloha_gpa.data.episode import EpisodeFormatError
 from aloha_gpa.data.frames import DEFAULT_MEMORY_BUDGET, MemoryFrames, prepare_frames
 from aloha_gpa.data.lerobot_format import CODEBASE_VERSION, TASK_SENTENCES, video_key
-from aloha_gpa.data.stats import array_stats
+from aloha_gpa.data.stats import normalization_stats_from_arrays
 from aloha_gpa.envs import EnvConfig
 
 INFO = "meta/info.json"
@@ -264,5 +264,5 @@ def lerobot_demo_sets(
         qpos, actions = [joints[p][0] for p in chosen], [joints[p][1] for p in chosen]
         return DemoDataset.from_arrays(store, qpos, actions, chunk_size=chunk_size)
 
-    stats = array_stats([joints[p][0] for p in train], [joints[p][1] for p in train])
+    stats = normalization_stats_from_arrays([joints[p][0] for p in train], [joints[p][1] for p in train])
     return LeRobotSets(dataset(train), dataset(val), stats)

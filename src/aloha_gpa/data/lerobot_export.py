@@ -41,6 +41,7 @@ from aloha_gpa.data.keyframe_episode import is_keyframe_file
 from aloha_gpa.data.lerobot_format import CODEBASE_VERSION, TASK_SENTENCES, video_key
 from aloha_gpa.data.recordings import episode_files, read_recording
 from aloha_gpa.envs.aloha.constants import JOINT_NAMES
+from aloha_gpa.files import write_json
 
 ROBOT_TYPE = "aloha"
 CHUNKS_SIZE = 1000
@@ -366,11 +367,6 @@ def _export_episode(
     return row | _stat_columns(stats), stats
 
 
-def _write_json(path: Path, values: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(values, indent=4) + "\n")
-
-
 def _write_tasks(path: Path, tasks: list[str]) -> None:
     """tasks.parquet as pandas writes a frame indexed by the task sentence (LeRobot reads it so)."""
     index = "__index_level_0__"
@@ -438,10 +434,10 @@ def _write_dataset(source: Source, root: Path, limits: tuple[float, float], bar:
     pq.write_table(pa.Table.from_pylist(rows), root / EPISODES_PATH)
     _write_tasks(root / "meta" / "tasks.parquet", [TASK_SENTENCES[source.task]])
     stats = {key: aggregate_stats([s[key] for s in per_episode]) for key in per_episode[0]}
-    _write_json(
+    write_json(
         root / "meta" / "stats.json", {k: {n: v.tolist() for n, v in s.items()} for k, s in stats.items()}
     )
-    _write_json(root / "meta" / "info.json", _info(source, len(rows), start, limits))
+    write_json(root / "meta" / "info.json", _info(source, len(rows), start, limits))
     return start
 
 

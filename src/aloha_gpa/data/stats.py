@@ -22,10 +22,12 @@ def normalization_stats(paths: Sequence[str | os.PathLike]) -> dict[str, np.ndar
     if not paths:
         raise ValueError("paths: expected at least one training episode")
     episodes = [read_episode(p, cameras=()) for p in paths]
-    return array_stats([e.qpos for e in episodes], [e.action for e in episodes])
+    return normalization_stats_from_arrays([e.qpos for e in episodes], [e.action for e in episodes])
 
 
-def array_stats(qpos: Sequence[np.ndarray], actions: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
+def normalization_stats_from_arrays(
+    qpos: Sequence[np.ndarray], actions: Sequence[np.ndarray]
+) -> dict[str, np.ndarray]:
     """:func:`normalization_stats` of episodes given as arrays (a LeRobotDataset's)."""
     if not qpos:
         raise ValueError("qpos: expected at least one training episode")
