@@ -1,13 +1,19 @@
 """``aloha-gpa export-lerobot``: the LeRobotDataset v3.0 folder written from a real ALOHA recording."""
 
 import json
+import os
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
+import av
 import h5py
-import imageio.v2 as imageio
+import imageio_ffmpeg
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import rerun as rr
 
 from aloha_gpa.cli import main
 from aloha_gpa.data import lerobot_export as export
@@ -15,6 +21,7 @@ from aloha_gpa.data import read_episode
 from aloha_gpa.data.keyframe_episode import FORMAT
 from aloha_gpa.envs.aloha.constants import JOINT_NAMES
 
+RERUN = Path(sys.executable).parent / "rerun"
 VIDEO_TOLERANCE = 12.0
 """Mean absolute pixel difference (of 255) allowed between decoded and recorded frames: H.264 at
 CRF 30 in yuv420p on the fixture's tiny 24x32 frames (measured 5.6 for top, 9.3 for left_wrist)."""
@@ -121,17 +128,52 @@ def test_stats_equal_numpy(exported):
 
 @pytest.mark.parametrize("camera", ["top", "left_wrist"])
 def test_videos_decode_to_the_recorded_frames(exported, camera):
+    """PyAV reads each mp4 as LeRobot's encoder writes them: H.264, yuv420p, a keyframe every two
+    frames, one frame per control step at the episode's timestamps, pixels within the tolerance."""
     out, _, episodes = exported
     path = out / "videos" / f"observation.images.{camera}" / "chunk-000" / "file-000.mp4"
-    with imageio.get_reader(path) as reader:
-        decoded = np.stack(list(reader.iter_data()))
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+        frames = list(container.decode(stream))
+    decoded = np.stack([frame.to_ndarray(format="rgb24") for frame in frames])
     recorded = np.concatenate([e.images[camera] for e in episodes])
     assert decoded.shape == recorded.shape
+    np.testing.assert_allclose(
+        [float(frame.time) for frame in frames], np.arange(len(frames)) / 50, atol=1e-6
+    )
+    assert [frame.key_frame for frame in frames[:6]] == [True, False, True, False, True, False]
     start = 0
     for episode in episodes:  # each episode's segment, as its from/to timestamps place it
         segment = decoded[start : start + len(episode)].astype(float)
         assert np.abs(segment - episode.images[camera]).mean() < VIDEO_TOLERANCE
         start += len(episode)
+
+
+@pytest.mark.skipif(not RERUN.exists(), reason="no rerun executable beside the venv's python")
+def test_rerun_opens_the_export(exported, tmp_path, monkeypatch):
+    """Rerun's own LeRobot importer (what `rerun OUT` runs) reads the export: state, action, reward,
+    task and the camera videos of both episodes, into a recording `rerun rrd verify` accepts."""
+    out, _, _ = exported
+    tools = tmp_path / "bin"  # Rerun transcodes the H.264 stream with an `ffmpeg` on PATH
+    tools.mkdir()
+    (tools / "ffmpeg").symlink_to(imageio_ffmpeg.get_ffmpeg_exe())
+    monkeypatch.setenv("PATH", f"{tools}{os.pathsep}{os.environ['PATH']}")
+    recording = tmp_path / "export.rrd"
+    stream = rr.RecordingStream("lerobot_export_check")
+    stream.save(recording)
+    stream.log_file_from_path(out)
+    stream.flush()
+    stream.disconnect()
+    stats = subprocess.run([RERUN, "rrd", "stats", recording], capture_output=True, text=True, timeout=120)
+    section = stats.stdout.split("Num chunks per entity")[1].split("Num chunks per index")[0]
+    entities = {line.split(":")[0] for line in section.splitlines() if line.startswith("/")}
+    expected = {"/action", "/observation.state", "/next.reward", "/task"}
+    assert expected | {f"/observation.images.{c}" for c in ("top", "left_wrist")} <= entities, stats.stdout
+    verified = subprocess.run(
+        [RERUN, "rrd", "verify", recording], capture_output=True, text=True, timeout=120
+    )
+    assert verified.returncode == 0, verified.stdout + verified.stderr
 
 
 def test_files_roll_over_at_their_size_limits(recorded, tmp_path):
