@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo demo-quick test test-slow lint bench clean
+.PHONY: demo demo-quick test test-slow lint bench gpu-check clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	cd benchmarks && ../$(BIN)/python env_step.py
+
+# On a CUDA machine: every GPU path in one run of a few minutes (benchmarks/gpu_check.py).
+gpu-check: $(STAMP)
+	cd benchmarks && ../$(BIN)/python gpu_check.py
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

@@ -9,9 +9,9 @@ def timed_sizes(monkeypatch, probe_seconds):
     """The sizes ``matmul_peak`` times, with the 256 probe reporting ``probe_seconds``."""
     sizes, real = [], speed._fastest_matmul
 
-    def fastest(dtype, size, iterations, budget_s):
+    def fastest(dtype, size, iterations, budget_s, device="cpu"):
         sizes.append(size)
-        return probe_seconds if size == 256 else real(dtype, size, iterations, budget_s)
+        return probe_seconds if size == 256 else real(dtype, size, iterations, budget_s, device)
 
     monkeypatch.setattr(speed, "_fastest_matmul", fastest)
     return sizes

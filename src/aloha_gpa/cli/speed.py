@@ -75,11 +75,10 @@ def _run_fps(args: argparse.Namespace) -> None:
         args.precision = ["fp32", "bf16"] if native_bf16(device) else ["fp32"]
         if args.precision == ["fp32"]:
             print("bf16 is emulated here (no AVX-512 BF16 / AMX): fp32 only; --precision bf16 forces it")
-    if device == "cpu":
-        peak = {
-            p: matmul_peak(torch.float32 if p == "fp32" else torch.bfloat16) / 1e9 for p in args.precision
-        }
-        print("matmul peak: " + ", ".join(f"{p} {v:.0f} GFLOP/s" for p, v in peak.items()))
+    size = 8192 if device == "cuda" else 2048  # a GPU needs large matrices to reach its roof
+    dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
+    peak = {p: matmul_peak(dtypes[p], size=size, device=device) / 1e9 for p in args.precision}
+    print("matmul peak: " + ", ".join(f"{p} {v:.0f} GFLOP/s" for p, v in peak.items()))
     keyframe = [name for name in args.policies if name in KEYFRAME_POLICY_NAMES]
     if keyframe and args.compile:
         raise ValueError(f"--compile: applies to the chunked-action policies, not {keyframe}")

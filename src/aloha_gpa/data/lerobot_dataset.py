@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import imageio_ffmpeg
 import numpy as np
 import pyarrow.parquet as pq
 import torch
@@ -182,6 +181,8 @@ def _decode_segments(
 ) -> dict[int, torch.Tensor]:
     """Frames ``start .. stop-1`` of the video ``path`` for each (start, stop, length) segment,
     (T, 3, h, w) uint8 resized, by segment start; the file is decoded once, in order."""
+    import imageio_ffmpeg  # its ffmpeg binary (~170 MB) is needed only where LeRobot videos are read
+
     stream = imageio_ffmpeg.read_frames(str(path))
     width, height = next(stream)["size"]
     result, frame_index = {}, 0

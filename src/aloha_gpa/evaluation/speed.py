@@ -132,30 +132,44 @@ def chunk_flops(policy: Policy, obs: dict[str, torch.Tensor]) -> int:
     return counter.get_total_flops()
 
 
-def matmul_peak(dtype: torch.dtype, size: int = 2048, iterations: int = 10, budget_s: float = 5.0) -> float:
+def matmul_peak(
+    dtype: torch.dtype,
+    size: int = 2048,
+    iterations: int = 10,
+    budget_s: float = 5.0,
+    device: torch.device | str = "cpu",
+) -> float:
     """This device's matmul roof in ``dtype``: FLOP/s of the fastest of ``iterations`` square
     ``size`` matmuls (the fastest, not the median: a peak, on a machine that may be shared).
 
     Where ``dtype`` is slow (bf16 emulated on a CPU without AVX-512 BF16 / AMX: ~1 GFLOP/s) the
     matrices shrink and the runs stop after ``budget_s`` seconds, so the roof still takes seconds.
+    On CUDA each matmul is timed to its completion (``size`` 8192 or more reaches a GPU's roof).
     """
     probe = 256
-    seconds = _fastest_matmul(dtype, probe, 1, budget_s)
+    seconds = _fastest_matmul(dtype, probe, 1, budget_s, device)
     while size > probe and seconds * (size / probe) ** 3 > budget_s / (iterations + 1):
         size //= 2
-    return 2 * size**3 / _fastest_matmul(dtype, size, iterations, budget_s)
+    return 2 * size**3 / _fastest_matmul(dtype, size, iterations, budget_s, device)
 
 
-def _fastest_matmul(dtype: torch.dtype, size: int, iterations: int, budget_s: float) -> float:
-    """Seconds of the fastest of ``iterations`` square ``size`` matmuls in ``dtype`` (after one
-    warm-up), stopping early once ``budget_s`` seconds have passed."""
-    a = torch.randn(size, size).to(dtype)
-    b = torch.randn(size, size).to(dtype)
+def _fastest_matmul(
+    dtype: torch.dtype, size: int, iterations: int, budget_s: float, device: torch.device | str = "cpu"
+) -> float:
+    """Seconds of the fastest of ``iterations`` square ``size`` matmuls in ``dtype`` on ``device``
+    (after one warm-up), stopping early once ``budget_s`` seconds have passed."""
+    cuda = torch.device(device).type == "cuda"
+    a = torch.randn(size, size).to(device=device, dtype=dtype)
+    b = torch.randn(size, size).to(device=device, dtype=dtype)
     a @ b
     fastest, started = float("inf"), time.perf_counter()
     for _ in range(iterations):
+        if cuda:
+            torch.cuda.synchronize(device)
         start = time.perf_counter()
         a @ b
+        if cuda:
+            torch.cuda.synchronize(device)
         fastest = min(fastest, time.perf_counter() - start)
         if time.perf_counter() - started > budget_s:
             break
