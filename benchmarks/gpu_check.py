@@ -258,17 +258,14 @@ def scan_outputs(kind: str, inputs: dict[str, torch.Tensor], reference: bool) ->
     }
 
 
-def scan_errors(kind: str, device: str, against: dict[str, torch.Tensor] | None = None) -> tuple[dict, dict]:
-    """Relative errors of each output and gradient against the float64 reference (and ``against``)."""
+def scan_errors(kind: str, device: str) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
+    """Relative errors of each output and gradient against the float64 reference; the outputs."""
     inputs = scan_inputs(kind, device)
-    ours = scan_outputs(kind, inputs, reference=False)
+    outputs = scan_outputs(kind, inputs, reference=False)
     exact = scan_outputs(
         kind, {k: v.detach().double().requires_grad_() for k, v in inputs.items()}, reference=True
     )
-    errors = {name: relative_error(ours[name], exact[name]) for name in ours}
-    if against is not None:
-        errors.update({f"{name} vs ours": relative_error(ours[name], against[name]) for name in ours})
-    return errors, ours
+    return {name: relative_error(outputs[name], exact[name]) for name in outputs}, outputs
 
 
 def scans_within_tolerance(errors: dict[str, dict[str, float]]) -> tuple[bool, str]:
@@ -338,25 +335,19 @@ def check_mamba_ssm(ctx: Context) -> Outcome:
     _clear_kernel_caches()
     if mamba._cuda_selective_scan() is None:
         raise Skip("mamba_ssm imports, but its selective-scan CUDA extension does not load")
-    errors = {"scan": scan_errors("scan", ctx.device, ctx.own_scans.get("scan"))[0]}
-    if mamba2._cuda_chunk_scan() is not None:
-        errors["ssd"] = scan_errors("ssd", ctx.device, ctx.own_scans.get("ssd"))[0]
-    ok, summary = scans_within_tolerance(
-        {k: {n: e for n, e in v.items() if "vs ours" not in n} for k, v in errors.items()}
-    )
-    versus = (
-        ", ".join(
-            f"{k} {max(e for n, e in v.items() if 'vs ours' in n):.1e}"
-            for k, v in errors.items()
-            if ctx.own_scans
-        )
-        or "not measured (the scans check did not run)"
-    )
+    kinds = ["scan", "ssd"] if mamba2._cuda_chunk_scan() is not None else ["scan"]
+    errors, from_ours = {}, {}
+    for kind in kinds:
+        errors[kind], fused = scan_errors(kind, ctx.device)
+        if kind in ctx.own_scans:
+            from_ours[kind] = max(relative_error(fused[n], ctx.own_scans[kind][n]) for n in fused)
+    ok, summary = scans_within_tolerance(errors)
+    versus = ", ".join(f"{k} {v:.1e}" for k, v in from_ours.items()) or "not measured (no scans check)"
     missing = "" if "ssd" in errors else "; SSD: the Triton kernel does not import"
     return Outcome(
         "pass" if ok else "fail",
         f"fused kernels against float64: {summary}; largest difference from ours: {versus}{missing}",
-        {"errors": errors},
+        {"errors": errors, "differences_from_ours": from_ours},
     )
 
 

@@ -78,3 +78,19 @@ def test_mamba_ssm_hidden_blocks_the_fused_kernels_and_restores(monkeypatch):
             import mamba_ssm  # noqa: F401
         assert mamba._cuda_selective_scan() is None and mamba2._cuda_chunk_scan() is None
     assert sys.modules["mamba_ssm"] is fake
+
+
+def test_fused_kernels_are_compared_with_the_references_and_ours(monkeypatch, tmp_path):
+    """The mamba_ssm check's bookkeeping, on the CPU: "fused" kernels that are our own code must
+    match the float64 references and differ from ours by nothing."""
+    context = gpu_check.Context("cpu", "smoke", tmp_path, 2, install=False)
+    errors, context.own_scans["scan"] = gpu_check.scan_errors("scan", "cpu")
+    monkeypatch.setattr(gpu_check.importlib.util, "find_spec", lambda name: object())
+    monkeypatch.setattr(gpu_check, "_clear_kernel_caches", lambda: None)
+    monkeypatch.setattr(mamba, "_cuda_selective_scan", lambda: object())
+    monkeypatch.setattr(mamba2, "_cuda_chunk_scan", lambda: None)
+    monkeypatch.setattr(gpu_check.Context, "cuda", property(lambda self: True))  # CUDA's path, CPU tensors
+    outcome = gpu_check.check_mamba_ssm(context)
+    assert outcome.status == "pass", outcome.summary
+    assert outcome.data["errors"]["scan"] == errors and outcome.data["differences_from_ours"] == {"scan": 0.0}
+    assert "SSD: the Triton kernel does not import" in outcome.summary
