@@ -4,13 +4,14 @@ import re
 from collections import Counter
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import torch
 from torch.utils.data import DataLoader
 
 from aloha_gpa.data import EpisodeFormatError
-from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files, keyframe_pairs
+from aloha_gpa.data.keyframe_dataset import KeyframeDataset, fuse_point_cloud, keyframe_files, keyframe_pairs
 from aloha_gpa.data.keyframe_episode import KeyframeEpisode, read_keyframe_episode
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 
@@ -160,6 +161,45 @@ def test_cloud_is_in_bounds_masked_and_padded(dataset, files):
     np.testing.assert_array_equal(item["points"].numpy()[mask], cloud[inside])
     np.testing.assert_allclose(item["colors"].numpy()[mask], rgb[inside] / 255.0, rtol=1e-6)
     assert not item["points"][~item["mask"]].any() and not item["colors"][~item["mask"]].any()
+
+
+def test_bounds_keep_exactly_the_points_the_float64_box_holds():
+    """The float32 comparison keeps the same points as comparing in float64, at the bounds' own
+    float32 neighbours too (the bounds are not float32 numbers)."""
+    bounds = (-0.3, -0.5, 0.7, 0.7, 0.5, 1.7)
+    low, high = np.array(bounds[:3]), np.array(bounds[3:])
+    edges = np.concatenate([low, high]).astype(np.float32)
+    near = np.concatenate(
+        [np.nextafter(edges, np.float32(-np.inf)), edges, np.nextafter(edges, np.float32(np.inf))]
+    )
+    rng = np.random.default_rng(0)
+    cloud = rng.uniform(-1, 2, size=(4000, 3)).astype(np.float32)
+    cloud[: 3 * len(near)] = rng.choice(near, size=(3 * len(near), 3))  # every axis at an edge's neighbour
+    cloud[-5:] = np.nan
+    observation = {"point_cloud": {"c": cloud}, "rgb": {"c": np.zeros((len(cloud), 3), np.uint8)}}
+    fused = fuse_point_cloud(observation, ["c"], bounds, len(cloud), rng)
+    with np.errstate(invalid="ignore"):
+        inside = np.all((cloud.astype(np.float64) >= low) & (cloud.astype(np.float64) <= high), axis=1)
+    assert 0 < inside[: 3 * len(near)].sum() < 3 * len(near)  # the edges cut both ways
+    np.testing.assert_array_equal(fused["points"][fused["mask"]], cloud[inside])
+
+
+def test_a_frame_reads_its_camera_matrices_once(files):
+    """The matrices and far plane are read on the first frame and kept; every frame's are the file's."""
+    episode = read_keyframe_episode(files[0])
+    frames = [episode.frame(int(step)) for step in episode.image_steps[:3]]
+    geometry = episode.geometry()
+    assert episode.geometry() is geometry
+    with h5py.File(files[0], "r") as file:
+        for row, frame in enumerate(frames):
+            for camera in episode.cameras:
+                np.testing.assert_array_equal(
+                    frame["extrinsics"][camera], file[f"frames/extrinsics/{camera}"][row]
+                )
+                np.testing.assert_array_equal(
+                    frame["intrinsics"][camera], file[f"frames/intrinsics/{camera}"][()]
+                )
+        assert geometry.far == float(file["frames"].attrs["far"])
 
 
 def test_labels_are_the_target_keyframe_action(dataset):

@@ -112,20 +112,30 @@ def fuse_point_cloud(
     ``points`` (max_points, 3) float32 metres (padding 0), ``colors`` (max_points, 3) float32 in
     [0, 1], ``mask`` (max_points,) bool, real points first.
     """
-    low, high = _check_bounds(bounds)
-    points = np.concatenate([observation["point_cloud"][c].reshape(-1, 3) for c in cameras])
+    low, high = _float32_bounds(*_check_bounds(bounds))
+    points = np.concatenate([observation["point_cloud"][c].reshape(-1, 3) for c in cameras], dtype=np.float32)
     colors = np.concatenate([observation["rgb"][c].reshape(-1, 3) for c in cameras])
     with np.errstate(invalid="ignore"):  # NaN background compares False: dropped
-        keep = np.all((points >= low) & (points <= high), axis=1)
-    points, colors = points[keep], colors[keep]
-    if len(points) > max_points:
-        chosen = rng.choice(len(points), max_points, replace=False)
-        points, colors = points[chosen], colors[chosen]
-    count = len(points)
+        inside = (points >= low) & (points <= high)
+    keep = np.flatnonzero(inside[:, 0] & inside[:, 1] & inside[:, 2])
+    if len(keep) > max_points:
+        keep = keep[rng.choice(len(keep), max_points, replace=False)]
+    count = len(keep)
     padded_points = np.zeros((max_points, 3), dtype=np.float32)
     padded_colors = np.zeros((max_points, 3), dtype=np.float32)
-    padded_points[:count], padded_colors[:count] = points, colors.astype(np.float32) / 255.0
+    padded_points[:count] = points[keep]
+    padded_colors[:count] = colors[keep].astype(np.float32) / 255.0
     return {"points": padded_points, "colors": padded_colors, "mask": np.arange(max_points) < count}
+
+
+def _float32_bounds(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The float32 box that keeps exactly the float32 points inside the float64 one: the bounds
+    rounded inwards (comparing with the float64 bounds upcast every point, the slowest part of
+    fusing a training item's cloud)."""
+    low32, high32 = low.astype(np.float32), high.astype(np.float32)
+    low32 = np.where(low32 < low, np.nextafter(low32, np.float32(np.inf)), low32)
+    high32 = np.where(high32 > high, np.nextafter(high32, np.float32(-np.inf)), high32)
+    return low32, high32
 
 
 def _check_bounds(bounds: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import h5py
 import numpy as np
@@ -44,6 +44,15 @@ LOW_DIM = {
 ATTRS = ("task", "variation", "seed", "success", "descriptions", "control_hz", "env", "schema_version")
 
 
+class CameraGeometry(NamedTuple):
+    """An episode's camera matrices: ``intrinsics`` (3, 3) and ``extrinsics`` (F, 4, 4) per
+    camera, and the ``far`` clip distance its depths were rendered with."""
+
+    far: float
+    intrinsics: dict[str, np.ndarray]
+    extrinsics: dict[str, np.ndarray]
+
+
 @dataclass
 class KeyframeEpisode:
     """One recorded keyframe demonstration (the arrays are loaded; images on demand by :meth:`frame`)."""
@@ -60,6 +69,7 @@ class KeyframeEpisode:
     low_dim: dict[str, np.ndarray]
     image_steps: np.ndarray
     cameras: tuple[str, ...]
+    _geometry: CameraGeometry | None = field(default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.low_dim["gripper_open"])
@@ -93,6 +103,7 @@ class KeyframeEpisode:
         row = int(matches[0])
         observation: dict[str, Any] = {key: values[step] for key, values in self.low_dim.items()}
         observation["gripper_open"] = np.atleast_1d(observation["gripper_open"])  # (1,) as in the env
+        geometry = self.geometry()
         fields: dict[str, dict[str, np.ndarray]] = {
             "rgb": {},
             "depth": {},
@@ -101,18 +112,28 @@ class KeyframeEpisode:
             "extrinsics": {},
         }
         with open_hdf5(self.path) as file:
-            far = float(file["frames"].attrs["far"])
             for camera in self.cameras:
                 depth = file[f"frames/depth/{camera}"][row]
-                intrinsic = file[f"frames/intrinsics/{camera}"][()]
-                extrinsic = file[f"frames/extrinsics/{camera}"][row]
+                intrinsic, extrinsic = geometry.intrinsics[camera], geometry.extrinsics[camera][row]
                 fields["rgb"][camera] = file[f"frames/rgb/{camera}"][row]
                 fields["depth"][camera] = depth
-                fields["intrinsics"][camera] = intrinsic
-                fields["extrinsics"][camera] = extrinsic
-                fields["point_cloud"][camera] = depth_to_points(depth, intrinsic, extrinsic, far)
+                fields["intrinsics"][camera] = intrinsic.copy()
+                fields["extrinsics"][camera] = extrinsic.copy()
+                fields["point_cloud"][camera] = depth_to_points(depth, intrinsic, extrinsic, geometry.far)
         observation.update(fields)
         return observation
+
+    def geometry(self) -> CameraGeometry:
+        """The cameras' matrices and far plane, read from the file once and then kept: a training
+        item reads one frame, and these 2 x cameras small reads cost about as much as its images."""
+        if self._geometry is None:
+            with open_hdf5(self.path) as file:
+                self._geometry = CameraGeometry(
+                    far=float(file["frames"].attrs["far"]),
+                    intrinsics={c: file[f"frames/intrinsics/{c}"][()] for c in self.cameras},
+                    extrinsics={c: file[f"frames/extrinsics/{c}"][()] for c in self.cameras},
+                )
+        return self._geometry
 
 
 def write_keyframe_episode(
