@@ -276,7 +276,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         rows = keyframe_fps_rows(
             list(args.policies), presets=("cpu", "paper"), precisions=precisions, iterations=args.iterations
         )
-        latency_file.write_text(json.dumps(rows, indent=2))
+        measured = {"machine": machine(), "measured": today()}
+        latency_file.write_text(json.dumps([{**row, **measured} for row in rows], indent=2))
     payload = {}
     if "table" in stages:
         latency = json.loads(latency_file.read_text()) if latency_file.is_file() else []

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from aloha_gpa.models.discrete.stages import StageConfig, StageNetwork
+from aloha_gpa.models.discrete.stages import PreNormLayer, StageConfig, StageNetwork
 
 torch.set_num_threads(1)
 
@@ -89,3 +89,23 @@ def test_rvt2_first_half_attends_within_each_view_only():
     torch.testing.assert_close(before[:, 1:], after[:, 1:])
     # the joint half then mixes the views
     assert not torch.allclose(first.heatmaps[:, 1], second.heatmaps[:, 1])
+
+
+def test_rvt2_layer_is_rvts_attention_then_geglu():
+    """RVT's layer: x + attn(LN(x)), then + W2 (a * GELU(g)) of LN; dropout only on the attention
+    probabilities (with that dropout off, training mode computes exactly what eval does)."""
+    torch.manual_seed(0)
+    layer = PreNormLayer(16, 2, 24, dropout=0.1)
+    x = torch.randn(3, 5, 16)
+    layer.eval()
+    with torch.no_grad():
+        normed = layer.attention_norm(x)
+        attended = x + layer.attention(*(normed.transpose(0, 1),) * 3, need_weights=False)[0].transpose(0, 1)
+        value, gate = layer.ffn.project_in(layer.ffn_norm(attended)).chunk(2, dim=-1)
+        expected = attended + layer.ffn.project_out(value * torch.nn.functional.gelu(gate))
+        torch.testing.assert_close(layer(x), expected)
+        layer.train()
+        assert not torch.equal(layer(x), expected)  # the attention's dropout is on in training
+        layer.attention.dropout = 0.0
+        torch.testing.assert_close(layer(x), expected, rtol=0, atol=0)  # and there is no other
+    assert layer.ffn.project_in.out_features == 2 * 24 and layer.ffn.project_out.in_features == 24

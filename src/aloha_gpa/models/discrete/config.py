@@ -29,7 +29,8 @@ class KeyframeConfig:
         cameras: the cameras whose point clouds are fused (the recording's by default).
         resolution, patch_size: rendered view size and patch size (RVT-2: 224 / 14).
         im_channels, d_model, n_heads, depth, dim_feedforward, dropout: stage sizes (RVT-2: 64,
-            512, 8, 8, 2048, 0.1).
+            512, 8, 8, 2048, 0.1); in ``rvt2`` layers the feed-forward is RVT's GEGLU of hidden
+            width ``dim_feedforward`` and ``dropout`` acts on the attention probabilities only.
         mixer, d_state, bidirectional: the RAM's Mamba settings (``c2f_ram``).
         language: ``learned`` (a word-hash tokenizer and embeddings trained with the policy) or
             ``clip`` (CLIP's frozen token embeddings, weights from ``clip_weights``).

@@ -21,7 +21,7 @@ from torch import Tensor, nn
 
 from aloha_gpa.models.discrete.heads import ConvexUpsample
 from aloha_gpa.models.ram import MIXERS, RAMLayer
-from aloha_gpa.models.transformer import attend, feed_forward, make_attention
+from aloha_gpa.models.transformer import attend, make_attention
 
 STAGE_NETWORKS = ("rvt2", "c2f_ram")
 """Bodies of :class:`StageNetwork`."""
@@ -86,21 +86,35 @@ class StageOutput:
     features: Tensor
 
 
+class GEGLUFeedForward(nn.Module):
+    """RVT's ``FeedForward``: Linear(d, 2 * hidden) -> value * GELU(gate) -> Linear(hidden, d), no dropout."""
+
+    def __init__(self, d_model: int, hidden: int) -> None:
+        super().__init__()
+        self.project_in = nn.Linear(d_model, 2 * hidden)
+        self.project_out = nn.Linear(hidden, d_model)
+
+    def forward(self, x: Tensor) -> Tensor:
+        value, gate = self.project_in(x).chunk(2, dim=-1)
+        return self.project_out(value * nn.functional.gelu(gate))
+
+
 class PreNormLayer(nn.Module):
-    """Pre-norm self-attention + GELU FFN, each with a residual: (B, L, d) -> (B, L, d)."""
+    """RVT's layer (``rvt/mvt/attn.py``): pre-norm self-attention and pre-norm GEGLU feed-forward,
+    each with a residual: (B, L, d) -> (B, L, d). ``dropout`` acts on the attention probabilities
+    only (RVT's ``attn_dropout``); the feed-forward and the residuals have none, as in RVT."""
 
     def __init__(self, d_model: int, n_heads: int, dim_feedforward: int, dropout: float) -> None:
         super().__init__()
         self.attention_norm = nn.LayerNorm(d_model)
         self.attention = make_attention(d_model, n_heads, dropout)
         self.ffn_norm = nn.LayerNorm(d_model)
-        self.ffn = feed_forward(d_model, dim_feedforward, dropout, activation=nn.GELU)
-        self.dropout = nn.Dropout(dropout)
+        self.ffn = GEGLUFeedForward(d_model, dim_feedforward)
 
     def forward(self, x: Tensor, key_padding_mask: Tensor | None = None) -> Tensor:
         normed = self.attention_norm(x)
-        x = x + self.dropout(attend(self.attention, normed, normed, normed, key_padding_mask))
-        return x + self.dropout(self.ffn(self.ffn_norm(x)))
+        x = x + attend(self.attention, normed, normed, normed, key_padding_mask)
+        return x + self.ffn(self.ffn_norm(x))
 
 
 class RVT2Body(nn.Module):
