@@ -55,11 +55,23 @@ def test_loss_reaches_every_trainable_parameter(network, dataset):
     loss, terms = policy(batch_of(dataset, [0, 1]))
     loss.backward()
     assert set(terms) == {"loss", "coarse_heatmap", "fine_heatmap", "rotation", "gripper", "collision"}
-    assert np.isclose(terms["loss"], terms["coarse_heatmap"] + terms["fine_heatmap"] + 3 * terms["rotation"]
-                      + terms["gripper"] + terms["collision"], rtol=1e-5)  # fmt: skip
+    heatmap = (terms["coarse_heatmap"] + terms["fine_heatmap"]) / 2  # RVT: one mean over both stages' views
+    assert np.isclose(
+        terms["loss"], heatmap + 3 * terms["rotation"] + terms["gripper"] + terms["collision"], rtol=1e-5
+    )
     without = [name for name, p in policy.named_parameters() if p.requires_grad and p.grad is None]
     assert without == []
     assert all(torch.isfinite(p.grad).all() for p in policy.parameters() if p.grad is not None)
+
+
+def test_coarse_only_loss_is_the_coarse_mean(dataset):
+    """c_ram has no fine stage: its heatmap term is the coarse stage's mean alone (RVT-1's)."""
+    torch.manual_seed(0)
+    policy = KeyframePolicy("c_ram", KeyframeConfig(network="c2f_ram", coarse_only=True, **TINY)).train()
+    _, terms = policy(batch_of(dataset, [0, 1]))
+    assert terms["fine_heatmap"] == 0.0
+    expected = terms["coarse_heatmap"] + 3 * terms["rotation"] + terms["gripper"] + terms["collision"]
+    assert np.isclose(terms["loss"], expected, rtol=1e-5)
 
 
 def test_prediction_shapes_and_actions(dataset):

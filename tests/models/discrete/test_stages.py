@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from aloha_gpa.models.discrete.stages import PreNormLayer, StageConfig, StageNetwork
+from aloha_gpa.models.discrete.stages import LEAKY_SLOPE, PreNormLayer, StageConfig, StageNetwork
 
 torch.set_num_threads(1)
 
@@ -109,3 +109,19 @@ def test_rvt2_layer_is_rvts_attention_then_geglu():
         layer.attention.dropout = 0.0
         torch.testing.assert_close(layer(x), expected, rtol=0, atol=0)  # and there is no other
     assert layer.ffn.project_in.out_features == 2 * 24 and layer.ffn.project_out.in_features == 24
+
+
+def test_token_projections_are_rvts_dense_blocks():
+    """The language projection is RVT's DenseBlock: Linear (zero bias) -> GroupNorm(4) over each
+    token's channels -> LeakyReLU(0.02); a token's output depends on that token alone."""
+    block = StageNetwork(StageConfig("rvt2", **TINY)).language_in
+    linear, norm, activation = block
+    assert norm.num_groups == 4 and activation.negative_slope == LEAKY_SLOPE == 0.02 and not linear.bias.any()
+    x = _inputs()[2]
+    with torch.no_grad():
+        out = block(x)
+        flat = torch.nn.functional.group_norm(linear(x).reshape(-1, 16), 4, norm.weight, norm.bias)
+        torch.testing.assert_close(out, activation(flat).view_as(out))
+        changed = x.clone()
+        changed[0, 1] += 1.0
+        torch.testing.assert_close(block(changed)[:, 2:], out[:, 2:])  # the other tokens are unchanged

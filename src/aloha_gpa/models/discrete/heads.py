@@ -122,9 +122,10 @@ class ActionHeads(nn.Module):
     """Autoregressive rotation bins (:func:`autoregressive_rotation`) plus gripper / collision.
 
     ``forward(features (B, feature_dim), teacher_bins (B, 3) | None) -> dict`` with ``rotation``
-    (B, 3, n_bins), ``gripper`` (B, 2) and ``collision`` (B, 2) logits. The input is normalised
-    with LayerNorm instead of RVT's BatchNorm1d, so batch-1 inference and tiny batches behave
-    exactly like training batches.
+    (B, 3, n_bins), ``gripper`` (B, 2) and ``collision`` (B, 2) logits. The rotation heads' input
+    is normalised with LayerNorm instead of RVT's BatchNorm1d, so batch-1 inference and tiny
+    batches behave exactly like training batches; gripper and collision read the features as they
+    are, as in RVT.
     """
 
     def __init__(self, feature_dim: int, hidden: int = 256, n_bins: int = 72) -> None:
@@ -141,7 +142,7 @@ class ActionHeads(nn.Module):
         f = self.norm(features)
         heads = (self.rotation_x, self.rotation_y, self.rotation_z)
         rotation = autoregressive_rotation(f, self.bin_embedding, heads, teacher_bins)
-        extra = self.gripper_collision(f)
+        extra = self.gripper_collision(features)  # RVT's feat_fc_ex_rot reads the raw features
         return {"rotation": rotation, "gripper": extra[:, :2], "collision": extra[:, 2:]}
 
 

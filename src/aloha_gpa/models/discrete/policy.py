@@ -351,7 +351,8 @@ class KeyframePolicy(CoarseToFine):
         return StageOutput(heatmaps.float(), fused.float())
 
     def forward(self, batch: dict) -> tuple[Tensor, dict[str, float]]:
-        """Training loss (heatmap CE per view and stage + rotation, gripper, collision CE) and its terms."""
+        """Training loss (RVT's: the heatmap CE averaged over every view of both stages, plus the
+        three rotation CEs, gripper and collision CE, each weight 1) and its terms."""
         points, position, quaternion = self.augment(batch)
         scene = self.scene(points, batch["colors"], batch["mask"])
         target = (position - scene.centre) * scene.scale
@@ -369,7 +370,9 @@ class KeyframePolicy(CoarseToFine):
         rotation = F.cross_entropy(logits["rotation"].float().flatten(0, 1), bins.flatten())
         gripper = F.cross_entropy(logits["gripper"].float(), batch["gripper_open"].long())
         collision = F.cross_entropy(logits["collision"].float(), batch["ignore_collisions"].long())
-        loss = coarse_loss + fine_loss + 3 * rotation + gripper + collision  # 3 axes, each weight 1
+        # RVT's trans_loss is one mean over every view of both stages: half of each stage's mean
+        heatmap = coarse_loss if self.network.fine is None else (coarse_loss + fine_loss) / 2
+        loss = heatmap + 3 * rotation + gripper + collision  # 3 axes, each weight 1
         terms = {
             "loss": loss,
             "coarse_heatmap": coarse_loss,

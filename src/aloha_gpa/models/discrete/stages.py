@@ -78,6 +78,46 @@ class StageConfig:
         return self.resolution // self.patch_size
 
 
+LEAKY_SLOPE = 0.02
+"""RVT's ``LRELU_SLOPE``, the slope of every leaky ReLU in its stage network."""
+
+
+class TokenGroupNorm(nn.GroupNorm):
+    """RVT's ``norm_layer1d("group")`` on tokens: GroupNorm over the last (channel) axis of (..., C)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        return super().forward(x.reshape(-1, x.shape[-1])).view_as(x)
+
+
+def _group_norm(channels: int, tokens: bool = False) -> nn.GroupNorm:
+    """RVT's group norm, 4 groups (fewer where the channels do not divide: tiny test sizes)."""
+    groups = math.gcd(4, channels)
+    return TokenGroupNorm(groups, channels) if tokens else nn.GroupNorm(groups, channels)
+
+
+def _leaky_init(layer: nn.Linear | nn.Conv2d) -> nn.Linear | nn.Conv2d:
+    """RVT's init of a layer followed by a leaky ReLU: Kaiming-uniform for its slope, zero bias."""
+    nn.init.kaiming_uniform_(layer.weight, a=LEAKY_SLOPE, nonlinearity="leaky_relu")
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def _linear_init(layer: nn.Linear) -> nn.Linear:
+    """RVT's init of a layer without activation (``fc_bef_attn`` / ``fc_aft_attn``): Xavier, zero bias."""
+    nn.init.xavier_uniform_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def _dense_block(in_features: int, out_features: int) -> nn.Sequential:
+    """RVT's ``DenseBlock(norm="group", activation="lrelu")`` on tokens (..., in_features)."""
+    return nn.Sequential(
+        _leaky_init(nn.Linear(in_features, out_features)),
+        _group_norm(out_features, tokens=True),
+        nn.LeakyReLU(LEAKY_SLOPE),
+    )
+
+
 @dataclass
 class StageOutput:
     """``heatmaps`` (B, V, R, R) logits; ``features`` (B, V, 2 * im_channels, h, w) token maps."""
@@ -184,17 +224,14 @@ class StageNetwork(nn.Module):
         super().__init__()
         self.config = config
         im, channels = config.im_channels, 2 * config.im_channels
-        self.patchify = nn.Sequential(
-            nn.Conv2d(config.in_channels, im, config.patch_size, stride=config.patch_size),
-            nn.GroupNorm(math.gcd(8, im), im),
-            nn.LeakyReLU(),
-        )
-        self.proprio_in = nn.Sequential(nn.Linear(config.proprio_dim, im), nn.LeakyReLU())
-        self.image_pos = nn.Parameter(torch.randn(config.n_views * config.grid**2, channels) * 0.02)
-        self.language_in = nn.Sequential(nn.Linear(config.language_width, channels), nn.LeakyReLU())
-        self.fc_in = nn.Linear(channels, config.d_model)
+        patch = nn.Conv2d(config.in_channels, im, config.patch_size, stride=config.patch_size)
+        self.patchify = nn.Sequential(_leaky_init(patch), _group_norm(im), nn.LeakyReLU(LEAKY_SLOPE))
+        self.proprio_in = _dense_block(config.proprio_dim, im)
+        self.image_pos = nn.Parameter(torch.randn(config.n_views * config.grid**2, channels))
+        self.language_in = _dense_block(config.language_width, channels)
+        self.fc_in = _linear_init(nn.Linear(channels, config.d_model))
         self.body = RVT2Body(config) if config.network == "rvt2" else C2fRAMBody(config)
-        self.fc_out = nn.Linear(config.d_model, channels)
+        self.fc_out = _linear_init(nn.Linear(config.d_model, channels))
         self.heatmap = ConvexUpsample(channels, 1, up_ratio=config.patch_size)
 
     def forward(self, images: Tensor, proprio: Tensor, language: Tensor) -> StageOutput:
