@@ -89,10 +89,9 @@ class TokenGroupNorm(nn.GroupNorm):
         return super().forward(x.reshape(-1, x.shape[-1])).view_as(x)
 
 
-def _group_norm(channels: int, tokens: bool = False) -> nn.GroupNorm:
-    """RVT's group norm, 4 groups (fewer where the channels do not divide: tiny test sizes)."""
-    groups = math.gcd(4, channels)
-    return TokenGroupNorm(groups, channels) if tokens else nn.GroupNorm(groups, channels)
+def _groups(channels: int) -> int:
+    """RVT's group count, 4 (fewer where the channels do not divide: tiny test sizes)."""
+    return math.gcd(4, channels)
 
 
 def _leaky_init(layer: nn.Linear | nn.Conv2d) -> nn.Linear | nn.Conv2d:
@@ -113,7 +112,7 @@ def _dense_block(in_features: int, out_features: int) -> nn.Sequential:
     """RVT's ``DenseBlock(norm="group", activation="lrelu")`` on tokens (..., in_features)."""
     return nn.Sequential(
         _leaky_init(nn.Linear(in_features, out_features)),
-        _group_norm(out_features, tokens=True),
+        TokenGroupNorm(_groups(out_features), out_features),
         nn.LeakyReLU(LEAKY_SLOPE),
     )
 
@@ -225,7 +224,9 @@ class StageNetwork(nn.Module):
         self.config = config
         im, channels = config.im_channels, 2 * config.im_channels
         patch = nn.Conv2d(config.in_channels, im, config.patch_size, stride=config.patch_size)
-        self.patchify = nn.Sequential(_leaky_init(patch), _group_norm(im), nn.LeakyReLU(LEAKY_SLOPE))
+        self.patchify = nn.Sequential(
+            _leaky_init(patch), nn.GroupNorm(_groups(im), im), nn.LeakyReLU(LEAKY_SLOPE)
+        )
         self.proprio_in = _dense_block(config.proprio_dim, im)
         self.image_pos = nn.Parameter(torch.randn(config.n_views * config.grid**2, channels))
         self.language_in = _dense_block(config.language_width, channels)
