@@ -50,6 +50,17 @@ def write_result(name: str, payload: dict) -> Path:
     return write_json(RESULTS_DIR / f"{name}.json", payload)
 
 
+def code_commit() -> str | None:
+    """The short hash of the checkout's HEAD (``None`` outside a git checkout): which code a row measured."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True
+        )
+    except OSError:
+        return None
+    return out.stdout.strip() or None
+
+
 def today() -> str:
     """The UTC date, stamped on each result row a table builds from its own runs."""
     return time.strftime("%Y-%m-%d", time.gmtime())

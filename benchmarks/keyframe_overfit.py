@@ -3,9 +3,9 @@
 Records ``--demos`` + 1 demos of ``--task`` (default ``meat_off_grill``: eight keyframes and a
 pick; the run holds out a tenth of them, at least one, for its validation loss), trains
 ``--policy`` (default ``rvt2``) with ``--preset`` for ``--steps``, evaluates the last checkpoint,
-and writes ``benchmarks/results/keyframe_overfit.json`` (one row per task, policy, budget and demo count,
-stamped with the machine, the date and the training wall time; use one ``--root`` per demo
-count):
+and writes ``benchmarks/results/keyframe_overfit.json`` (one row per task, policy, budget and demo
+count, stamped with the machine, the date, the commit measured and the training wall time; use one
+``--root`` per demo count):
 
 - offline, on every distinct training input (the training demos' (input, next keyframe) pairs):
   the share whose decoded position lies within 1 cm of the target with the right gripper state,
@@ -48,6 +48,7 @@ from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import load_run_config
 from common import (
     RESULTS_DIR,
+    code_commit,
     earlier_results,
     machine,
     merge_rows,
@@ -190,6 +191,7 @@ def evaluate(root: Path, run: Path, args: argparse.Namespace) -> dict[str, Any]:
         "held_out": held_out.summary()["tasks"][args.task],
         "machine": machine(),
         "date": today(),
+        "commit": code_commit(),
     }
 
 

@@ -51,3 +51,12 @@ def test_a_probe_names_its_run_by_what_it_changes():
     assert keyframe_overfit.run_name(args) == "rvt2_3000"
     args.view_resolution, args.lr = 96, 1e-3
     assert keyframe_overfit.run_name(args) == "rvt2_3000_96px_lr0.001"
+
+
+def test_rows_name_the_commit_they_measured() -> None:
+    import subprocess
+
+    import common
+
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    assert common.code_commit() == (head.stdout.strip() or None)
