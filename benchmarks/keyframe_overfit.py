@@ -195,6 +195,18 @@ def evaluate(root: Path, run: Path, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+ROW_KEY = ("task", "policy", "steps", "training_demos", "view_resolution", "lr")
+"""What names a row: a rerun of the same probe replaces it."""
+
+
+def store_row(path: Path, row: dict[str, Any]) -> None:
+    """Write ``row`` into the results file at ``path``, in place of an earlier row of its probe."""
+    earlier = earlier_results(path, {}) or {"rows": []}
+    rows = merge_rows(earlier["rows"], [row], key=lambda r: tuple(r[k] for k in ROW_KEY))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, {"rows": rows})
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -220,12 +232,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     record(args.root, args.task, args.demos)
     run = train(args.root, args)
     row = evaluate(args.root, run, args)
-    path = args.results / "keyframe_overfit.json"
-    earlier = earlier_results(path, {}) or {"rows": []}
-    key = ("task", "policy", "steps", "training_demos", "view_resolution", "lr")
-    rows = merge_rows([row], earlier["rows"], key=lambda r: tuple(r[k] for k in key))
-    args.results.mkdir(parents=True, exist_ok=True)
-    write_json(path, {"rows": rows})
+    store_row(args.results / "keyframe_overfit.json", row)
     offline, scenes, held = row["offline"], row["training_scenes"], row["held_out"]
     print(
         f"{args.policy} on {args.task}, {row['steps']} steps ({row['train_seconds'] / 60:.0f} min): "

@@ -1,6 +1,7 @@
 """``benchmarks/keyframe_overfit.py``: the offline metric counts what it says."""
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -60,3 +61,14 @@ def test_rows_name_the_commit_they_measured() -> None:
 
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
     assert common.code_commit() == (head.stdout.strip() or None)
+
+
+def test_a_rerun_of_a_probe_replaces_its_row(tmp_path: Path) -> None:
+    path = tmp_path / "keyframe_overfit.json"
+    probe = {"task": "meat_off_grill", "policy": "rvt2", "steps": 3000, "training_demos": 10}
+    probe |= {"view_resolution": 64, "lr": 3e-4}
+    keyframe_overfit.store_row(path, {**probe, "held_out": 10})
+    keyframe_overfit.store_row(path, {**probe, "lr": 1e-3, "held_out": 11})
+    keyframe_overfit.store_row(path, {**probe, "held_out": 13})
+    rows = json.loads(path.read_text())["rows"]
+    assert sorted((row["lr"], row["held_out"]) for row in rows) == [(3e-4, 13), (1e-3, 11)]
