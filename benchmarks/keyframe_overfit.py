@@ -56,6 +56,7 @@ from common import (
     run_command,
     run_main,
     today,
+    trained_step,
 )
 from keyframe_compare import EVAL_SEED, read_curve
 
@@ -82,6 +83,8 @@ def train(root: Path, args: argparse.Namespace) -> Path:
     name = run_name(args)
     run, log = root / "runs" / name, root / "logs" / f"train_{name}.log"
     threads = os.cpu_count() or 1
+    if trained_step(run) >= args.steps:
+        return run
     if (run / "checkpoints" / "last").is_dir():
         run_command(["train", "--resume", str(run), "--steps", str(args.steps)], threads, log)
     else:

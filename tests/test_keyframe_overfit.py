@@ -72,3 +72,16 @@ def test_a_rerun_of_a_probe_replaces_its_row(tmp_path: Path) -> None:
     keyframe_overfit.store_row(path, {**probe, "held_out": 13})
     rows = json.loads(path.read_text())["rows"]
     assert sorted((row["lr"], row["held_out"]) for row in rows) == [(3e-4, 13), (1e-3, 11)]
+
+
+def test_a_finished_run_is_not_trained_again(tmp_path: Path, monkeypatch) -> None:
+    args = argparse.Namespace(policy="rvt2", steps=3000, view_resolution=None, lr=None, task="meat_off_grill")
+    last = tmp_path / "runs" / "rvt2_3000" / "checkpoints" / "last"
+    last.mkdir(parents=True)
+    (last / "trainer.json").write_text(json.dumps({"step": 3000}))
+
+    def no_command(*_) -> None:
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(keyframe_overfit, "run_command", no_command)
+    assert keyframe_overfit.train(tmp_path, args) == last.parents[1]
