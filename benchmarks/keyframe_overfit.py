@@ -82,10 +82,11 @@ def train(root: Path, args: argparse.Namespace) -> Path:
     """Train (or resume) the run to ``--steps``."""
     name = run_name(args)
     run, log = root / "runs" / name, root / "logs" / f"train_{name}.log"
-    threads = os.cpu_count() or 1
-    if trained_step(run) >= args.steps:
+    done = trained_step(run)
+    if done >= args.steps:
         return run
-    if (run / "checkpoints" / "last").is_dir():
+    threads = os.cpu_count() or 1
+    if done > 0:
         run_command(["train", "--resume", str(run), "--steps", str(args.steps)], threads, log)
     else:
         argv = ["train", "--policy", args.policy, "--data", str(root / "data"), "--tasks", args.task]
