@@ -31,17 +31,30 @@ def run_main(main: Callable[[], object]) -> None:
         sys.exit(f"error: {error}")
 
 
+FP32 = ("--no-bf16",)
+"""Training flags of the keyframe benchmarks' runs: fp32 on every machine, so that rows from the
+AVX2 EPYC (bf16 emulated), the AVX-512 EPYC and the Xeon (bf16 native) compare; the precision
+alone moved a keyframe policy's rate by 3 points."""
+
+SIMD_LEVELS = ("amx_bf16", "avx512_bf16", "avx512f", "avx2")
+"""CPU flags, widest first: the first one a machine has names its arithmetic in ``machine()``."""
+
+
 def machine() -> dict[str, object]:
-    """CPU model, core count and Python version of this machine."""
-    model = platform.processor() or "unknown"
+    """CPU model, its widest SIMD level (two "AMD EPYC" kinds differ: AVX2 only, or AVX-512 with
+    native bf16), core count and Python version of this machine."""
+    model, flags = platform.processor() or "unknown", set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
+            if line.startswith("model name") and not flags:
                 model = line.split(":", 1)[1].strip()
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
                 break
     except OSError:
         pass
-    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version()}
+    simd = next((level for level in SIMD_LEVELS if level in flags), "unknown")
+    return {"cpu": model, "simd": simd, "cores": os.cpu_count(), "python": platform.python_version()}
 
 
 def write_result(name: str, payload: dict) -> Path:

@@ -30,6 +30,7 @@ from aloha_gpa.files import write_json
 from aloha_gpa.precision import native_bf16
 from aloha_gpa.training.config import preset_keyframe_model
 from common import (
+    FP32,
     RESULTS_DIR,
     earlier_results,
     in_parallel,
@@ -71,7 +72,7 @@ def pretrain(root: Path, args: argparse.Namespace) -> None:
         return
     argv = ["pretrain-grasp", "--data", str(root / "data"), "--tasks", *args.tasks, "--preset", args.preset]
     threads = max(1, (os.cpu_count() or 1) // args.jobs)  # --jobs: how many runs share the machine
-    run_command([*argv, "--out", str(out)], threads, root / "logs" / "pretrain_grasp.log")
+    run_command([*argv, "--out", str(out), *FP32], threads, root / "logs" / "pretrain_grasp.log")
 
 
 def train(root: Path, args: argparse.Namespace) -> None:
@@ -86,7 +87,7 @@ def train(root: Path, args: argparse.Namespace) -> None:
         argv = ["train", "--policy", policy, "--data", str(root / "data"), "--tasks", *args.tasks]
         if policy.startswith("gpa_"):
             argv += ["--grasp-checkpoint", str(detector_folder(root))]
-        run_command([*argv, "--preset", args.preset, "--out", str(run), *steps], threads, log)
+        run_command([*argv, "--preset", args.preset, "--out", str(run), *steps, *FP32], threads, log)
 
     in_parallel(one, list(args.policies), args.jobs)
 

@@ -9,9 +9,12 @@ count, stamped with the machine, the date, the commit measured and the training 
 
 - offline, on every distinct training input (the training demos' (input, next keyframe) pairs):
   the share whose decoded position lies within 1 cm of the target with the right gripper state,
-  for the coarse point, for the fine stage zoomed at the true keyframe (the fine stage alone) and
-  for the whole pipeline; the median position errors; the share with all three rotation bins
-  within one bin; the gripper and collision accuracies. A failure thus says which stage fails;
+  for the coarse point, for the fine stage zoomed at the true keyframe (the fine stage alone), at
+  the true keyframe plus the zoom noise of training, and for the whole pipeline (also per target
+  keyframe); the median position errors (the coarse one also across and along z); the share of
+  coarse points inside the box of zoom centres the fine stage was trained on; the share with all
+  three rotation bins within one bin; the gripper and collision accuracies. A failure thus says
+  which stage fails;
 - online: success on the training scenes (each training demo's seed and variation) and on
   ``--episodes`` held-out scenes (seeds from 1000, the comparison's protocol).
 
@@ -47,6 +50,7 @@ from aloha_gpa.rotation_bins import quaternion_to_bins
 from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import load_run_config
 from common import (
+    FP32,
     RESULTS_DIR,
     code_commit,
     earlier_results,
@@ -90,7 +94,7 @@ def train(root: Path, args: argparse.Namespace) -> Path:
         run_command(["train", "--resume", str(run), "--steps", str(args.steps)], threads, log)
     else:
         argv = ["train", "--policy", args.policy, "--data", str(root / "data"), "--tasks", args.task]
-        argv += ["--preset", args.preset, "--steps", str(args.steps), "--out", str(run)]
+        argv += ["--preset", args.preset, "--steps", str(args.steps), "--out", str(run), *FP32]
         if args.view_resolution:
             argv += ["--view-resolution", str(args.view_resolution)]
         if args.lr:
@@ -107,27 +111,47 @@ def training_files(run: Path) -> list[Path]:
     return split_per_task(files, config.val_fraction, config.seed)[0]
 
 
-def offline_metrics(policy, files: list[Path], batch_size: int = 8) -> dict[str, Any]:
-    """The per-stage errors on every distinct training input (module docstring)."""
+def zoom_reach_m(config) -> float:
+    """Metres per axis by which training moves the fine stage's zoom centre off the target at most."""
+    extent = max(high - low for low, high in zip(config.bounds[:3], config.bounds[3:], strict=True))
+    return 2 * config.zoom_noise * extent / 2
+
+
+def offline_metrics(policy, files: list[Path], batch_size: int = 8, seed: int = 0) -> dict[str, Any]:
+    """The per-stage errors on every distinct training input (module docstring).
+
+    Besides the shares within 1 cm, two measures say whether a pipeline miss is the coarse stage's or
+    the fine stage's: the share of coarse points inside the box the fine stage was trained on (zoom
+    centres up to :func:`zoom_reach_m` off the target per axis), and the fine stage zoomed at the
+    target plus noise drawn as in training (``seed``). The pipeline's 1 cm share is also given per
+    target keyframe (its index in the demo's chain), to name the keyframe that fails.
+    """
     config = policy.config
     dataset = KeyframeDataset(
         files, cameras=config.cameras, max_points=config.max_points, bounds=config.bounds, task_uniform=False
     )
-    seen, indices = set(), []
+    seen, indices, keyframes = set(), [], []
     for index in range(len(dataset)):
         _, item = dataset.locate(index)
         if (item.episode, item.step) not in seen:
             seen.add((item.episode, item.step))
             indices.append(index)
-    errors: dict[str, list] = {"coarse": [], "fine": [], "pipeline": []}
-    rotation, gripper, collision = [], [], []
+            keyframes.append(item.keyframe)
+    reach = zoom_reach_m(config)
+    generator = torch.Generator().manual_seed(seed)
+    errors: dict[str, list] = {"coarse": [], "fine": [], "fine_noisy": [], "pipeline": []}
+    coarse_offsets, rotation, gripper, collision = [], [], [], []
     for start in tqdm(range(0, len(indices), batch_size), desc="offline", unit="batch"):
         batch = default_collate([dataset[i] for i in indices[start : start + batch_size]])
         predicted = policy.predict(batch)
         fine = policy.predict(batch, zoom_centre=batch["position"])
+        uniform = torch.rand(batch["position"].shape, generator=generator, dtype=batch["position"].dtype)
+        fine_noisy = policy.predict(batch, zoom_centre=batch["position"] + (uniform * 2 - 1) * reach)
         target = batch["position"].numpy()
+        coarse_offsets += list(predicted.zoom_centre.numpy() - target)
         errors["coarse"] += list(np.linalg.norm(predicted.zoom_centre.numpy() - target, axis=1))
         errors["fine"] += list(np.linalg.norm(fine.position.numpy() - target, axis=1))
+        errors["fine_noisy"] += list(np.linalg.norm(fine_noisy.position.numpy() - target, axis=1))
         errors["pipeline"] += list(np.linalg.norm(predicted.position.numpy() - target, axis=1))
         bins = quaternion_to_bins(batch["quaternion"].double().numpy(), config.rotation_resolution_deg)
         off = np.abs(predicted.rotation_bins.numpy() - bins) % config.n_bins
@@ -140,7 +164,15 @@ def offline_metrics(policy, files: list[Path], batch_size: int = 8) -> dict[str,
         distances = np.array(values)
         result[f"{stage}_within_1cm"] = float(np.mean((distances <= WITHIN_M) & right_gripper))
         result[f"{stage}_median_error_m"] = float(np.median(distances))
+    offsets, keyframe_of = np.abs(np.array(coarse_offsets)), np.array(keyframes)
+    pipeline_solved = (np.array(errors["pipeline"]) <= WITHIN_M) & right_gripper
     result |= {
+        "coarse_in_zoom_reach": float(np.mean(offsets.max(axis=1) <= reach)),
+        "coarse_median_error_xy_m": float(np.median(np.linalg.norm(offsets[:, :2], axis=1))),
+        "coarse_median_error_z_m": float(np.median(offsets[:, 2])),
+        "pipeline_within_1cm_by_keyframe": {
+            str(k): float(np.mean(pipeline_solved[keyframe_of == k])) for k in np.unique(keyframe_of)
+        },
         "rotation_within_1_bin": float(np.mean(rotation)),
         "gripper_accuracy": float(np.mean(gripper)),
         "collision_accuracy": float(np.mean(collision)),
@@ -243,7 +275,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"training scenes {scenes['successes']}/{scenes['episodes']}, "
         f"held-out {held['successes']}/{held['episodes']}; within 1 cm: "
         f"coarse {offline['coarse_within_1cm']:.0%}, fine alone {offline['fine_within_1cm']:.0%}, "
-        f"pipeline {offline['pipeline_within_1cm']:.0%}; rotation {offline['rotation_within_1_bin']:.0%}, "
+        f"pipeline {offline['pipeline_within_1cm']:.0%}; coarse in the fine stage's reach "
+        f"{offline['coarse_in_zoom_reach']:.0%}, fine there {offline['fine_noisy_within_1cm']:.0%}; "
+        f"rotation {offline['rotation_within_1_bin']:.0%}, "
         f"gripper {offline['gripper_accuracy']:.0%}"
     )
     return row

@@ -70,3 +70,13 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
 
     args.demos = 20  # another experiment: nothing of the earlier file is kept
     assert list(keyframe_compare.table(tmp_path / "root", args, latency=[])["policies"]) == ["c_ram"]
+
+
+def test_runs_and_their_detector_train_in_fp32_on_every_machine(tmp_path, monkeypatch):
+    ran = []
+    monkeypatch.setattr(keyframe_compare, "run_command", lambda argv, threads, log: ran.append(argv))
+    args = argparse.Namespace(policies=["gpa_rvt2"], tasks=["open_drawer"], steps=10, jobs=1, preset="smoke")
+    keyframe_compare.pretrain(tmp_path, args)
+    keyframe_compare.train(tmp_path, args)
+    assert [argv[0] for argv in ran] == ["pretrain-grasp", "train"]
+    assert all(argv[-1] == "--no-bf16" for argv in ran)  # rows from bf16-native machines compare

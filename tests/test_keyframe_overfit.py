@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -44,7 +45,17 @@ def test_offline_metric_of_a_perfect_fine_stage(keyframe_tasks):
     assert metrics["inputs"] == len(inputs)  # every distinct input with a next keyframe, once
     assert metrics["pipeline_within_1cm"] == metrics["fine_within_1cm"] == 1.0
     assert metrics["coarse_within_1cm"] == 0.0 and abs(metrics["coarse_median_error_m"] - 0.02) < 1e-6
+    assert metrics["coarse_median_error_xy_m"] == pytest.approx(0.02, abs=1e-6)
+    assert metrics["coarse_median_error_z_m"] < 1e-6
     assert metrics["rotation_within_1_bin"] == metrics["gripper_accuracy"] == 1.0
+    # 2 cm off lies inside the +-5 cm box of zoom centres the fine stage was trained on
+    assert keyframe_overfit.zoom_reach_m(Oracle(0).config) == pytest.approx(0.05)
+    assert metrics["coarse_in_zoom_reach"] == metrics["fine_noisy_within_1cm"] == 1.0
+    targets = {k for e in episodes for k in range(len(e.keyframe_steps))}  # every keyframe is a target
+    assert set(map(int, metrics["pipeline_within_1cm_by_keyframe"])) == targets
+    assert set(metrics["pipeline_within_1cm_by_keyframe"].values()) == {1.0}
+    far = keyframe_overfit.offline_metrics(Oracle(coarse_off=0.08), files)
+    assert far["coarse_in_zoom_reach"] == 0.0
 
 
 def test_a_probe_names_its_run_by_what_it_changes():
@@ -85,3 +96,12 @@ def test_a_finished_run_is_not_trained_again(tmp_path: Path, monkeypatch) -> Non
 
     monkeypatch.setattr(keyframe_overfit, "run_command", no_command)
     assert keyframe_overfit.train(tmp_path, args) == last.parents[1]
+
+
+def test_a_new_run_trains_in_fp32(tmp_path: Path, monkeypatch) -> None:
+    args = argparse.Namespace(policy="rvt2", steps=10, view_resolution=None, lr=None, task="meat_off_grill")
+    args.preset, ran = "smoke", []
+    monkeypatch.setattr(keyframe_overfit, "run_command", lambda argv, threads, log: ran.append(argv))
+    monkeypatch.setattr(keyframe_overfit, "require_trained", lambda run, steps: None)
+    keyframe_overfit.train(tmp_path, args)
+    assert ran[0][:3] == ["train", "--policy", "rvt2"] and ran[0][-1] == "--no-bf16"

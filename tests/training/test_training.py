@@ -203,11 +203,13 @@ def test_pretrain_grasp_reports_validation_errors(data_folder, tmp_path, capsys)
         "2",
         "--out",
         str(out),
+        "--bf16",
     ]
     assert cli(argv) == 0
     printed = capsys.readouterr().out
     assert "validation position error" in printed and str(out) in printed
     meta = json.loads((out / "config.json").read_text())
+    assert meta["grasp"]["bf16"] is True  # --bf16 over the smoke preset's fp32
     assert meta["val_frames"] > 0 and meta["validation"]["position_error_m"] > 0
     assert meta["recording"] == read_recording(data_folder).to_dict() and meta["n_arms"] == 2
     assert load_detector(out, cameras=("top",), image_size=SIZE).n_cameras == 1

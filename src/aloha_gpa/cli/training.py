@@ -127,6 +127,11 @@ def _add_pretrain_grasp(commands: argparse._SubParsersAction) -> None:
         "--cameras", nargs="+", default=DEFAULT_CAMERAS, metavar="CAMERA", help="cameras the detector sees"
     )
     grasp.add_argument("--seed", type=int, help="seeds the split, the model and the sampler (default: 0)")
+    grasp.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        help="bf16 autocast (default: the preset's; cpu: on where the hardware computes bf16)",
+    )
     grasp.set_defaults(run=_run_pretrain_grasp)
 
 
@@ -175,7 +180,7 @@ def _pretrain_keyframe_grasp(args: argparse.Namespace, out: Path, **schedule: in
 
     tasks = None if args.tasks == ["all"] else args.tasks
     config = make_keyframe_grasp_config(
-        args.data, out, tasks=tasks, preset=args.preset, seed=args.seed, **schedule
+        args.data, out, tasks=tasks, preset=args.preset, seed=args.seed, bf16=args.bf16, **schedule
     )
     _print_keyframe_detector(pretrain_keyframe_grasp(config), out)
     return out
@@ -200,6 +205,7 @@ def _run_pretrain_grasp(args: argparse.Namespace) -> None:
         batch_size=args.batch_size,
         image_size=args.image_size,
         seed=args.seed,
+        bf16=args.bf16,
     )
     _print_detector(pretrain_grasp(config, cameras=tuple(args.cameras)), out)
 
@@ -275,7 +281,12 @@ def _chunk_config(args: argparse.Namespace) -> TrainConfig:
     if args.pretrain_grasp and config.policy.startswith("gpa_") and config.grasp_checkpoint is None:
         grasp_out = Path(config.out) / "grasp"
         grasp = make_grasp_config(
-            config.data, grasp_out, preset=config.preset, image_size=config.image_size, seed=config.seed
+            config.data,
+            grasp_out,
+            preset=config.preset,
+            image_size=config.image_size,
+            seed=config.seed,
+            bf16=args.bf16,
         )
         _print_detector(pretrain_grasp(grasp, cameras=config.model.act.cameras), grasp_out)
         config.grasp_checkpoint = str(grasp_out)

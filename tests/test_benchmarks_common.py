@@ -1,0 +1,22 @@
+"""``benchmarks/common.py``: what every results row says about the machine it was measured on."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import common
+
+
+def test_the_machine_names_its_arithmetic(monkeypatch, tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("model name\t: AMD EPYC\nflags\t\t: fpu sse2 avx2 avx512f avx512_bf16\n")
+    real = Path
+
+    def fake_path(name, *rest):
+        return cpuinfo if name == "/proc/cpuinfo" else real(name, *rest)
+
+    monkeypatch.setattr(common, "Path", fake_path)
+    assert common.machine()["cpu"] == "AMD EPYC" and common.machine()["simd"] == "avx512_bf16"
+    cpuinfo.write_text("model name\t: AMD EPYC\nflags\t\t: fpu sse2 avx2\n")
+    assert common.machine()["simd"] == "avx2"  # the other EPYC: bf16 emulated
