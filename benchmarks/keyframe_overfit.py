@@ -219,6 +219,7 @@ def evaluate(root: Path, run: Path, args: argparse.Namespace) -> dict[str, Any]:
         "steps": info["step"],
         "batch_size": config.batch_size,
         "lr": config.lr,
+        "bf16": config.bf16,
         "view_resolution": config.model.resolution,
         "training_demos": len(files),
         "train_seconds": read_curve(run)["seconds"],
