@@ -36,6 +36,7 @@ from aloha_gpa.evaluation import wilson_interval
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
 from common import (
+    FP32,
     RESULTS_DIR,
     StageError,
     earlier_results,
@@ -49,13 +50,12 @@ from common import (
     trained_step,
 )
 
-BUDGETS = {"short": {"steps": 7500, "lr": 2e-4, "bf16": False}}
-"""Named training budgets of the table: the preset's model and schedule with these steps, this
-learning rate (network and trunk) and this precision (detector, training and evaluation).
-``short``: half the ``cpu`` preset's 15k steps at twice its learning rate, so that one cell
-(training and its evaluations) ends within ~150 minutes on two cores (``gpa_ram``: 0.75 s a step
-on the AVX2 EPYC, ``benchmarks/aloha_step.py``), in fp32 on every machine: the preset would train
-under bf16 where it is native, and precision alone moved a keyframe policy's rate by 3 points."""
+BUDGETS = {"short": {"steps": 7500, "lr": 2e-4}}
+"""Named training budgets of the table: the preset's model and schedule with these steps and this
+learning rate (network and trunk). ``short``: half the ``cpu`` preset's 15k steps at twice its
+learning rate, so that one cell (training and its evaluations) ends within ~150 minutes on two
+cores (``gpa_ram``: 0.75 s a step on the AVX2 EPYC, ``benchmarks/aloha_step.py``). Every cell's
+detector and run train in fp32 (``common.FP32``)."""
 EVAL_SEED = 1000
 """Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
 STRIDE = 32
@@ -203,12 +203,6 @@ def budget_lr(cell: Cell) -> float:
     return BUDGETS[cell.budget]["lr"] if cell.budget else float(preset_training(cell.preset)["lr"])
 
 
-def precision_flags(cell: Cell) -> list[str]:
-    """``--bf16`` / ``--no-bf16`` where the cell's budget fixes the precision, else none (the preset's)."""
-    bf16 = BUDGETS[cell.budget].get("bf16") if cell.budget else None
-    return [] if bf16 is None else ["--bf16" if bf16 else "--no-bf16"]
-
-
 def input_size(cell: Cell) -> tuple[int, int]:
     """The policy's input size (the preset's unless the cell says otherwise)."""
     return cell.image_size or tuple(preset_training(cell.preset)["image_size"])
@@ -276,7 +270,7 @@ def pretrain(plan: Plan, layout: Layout, cells: list[Cell], threads: int) -> Non
             f"{size[0]}x{size[1]}",
             "--out",
             str(folder),
-            *precision_flags(cell),
+            *FP32,
         ]
         run_command(argv, threads, layout.root / "logs" / f"grasp_{folder.name}.log")
 
@@ -309,10 +303,11 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
         f"{size[0]}x{size[1]}",
         "--out",
         str(run),
+        *FP32,
         *plan.extra_train_flags,
     ]
     if cell.budget:
-        argv += ["--lr", str(budget_lr(cell)), "--lr-backbone", str(budget_lr(cell)), *precision_flags(cell)]
+        argv += ["--lr", str(budget_lr(cell)), "--lr-backbone", str(budget_lr(cell))]
     if cell.policy.startswith("gpa_"):
         argv += ["--grasp-checkpoint", str(layout.grasp(cell, size))]
     print(f"training {cell.data_name}/{cell.name} ({steps} steps, {threads} threads)", flush=True)

@@ -32,7 +32,7 @@ def run_main(main: Callable[[], object]) -> None:
 
 
 FP32 = ("--no-bf16",)
-"""Training flags of the keyframe benchmarks' runs: fp32 on every machine, so that rows from the
+"""Training flags of the benchmarks' runs (their detectors too): fp32 on every machine, so rows from the
 AVX2 EPYC (bf16 emulated), the AVX-512 EPYC and the Xeon (bf16 native) compare; the precision
 alone moved a keyframe policy's rate by 3 points."""
 
@@ -46,7 +46,7 @@ def machine() -> dict[str, object]:
     model, flags = platform.processor() or "unknown", set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name") and not flags:
+            if line.startswith("model name"):
                 model = line.split(":", 1)[1].strip()
             if line.startswith("flags"):
                 flags = set(line.split(":", 1)[1].split())

@@ -114,7 +114,7 @@ def training_files(run: Path) -> list[Path]:
 def zoom_reach_m(config) -> float:
     """Metres per axis by which training moves the fine stage's zoom centre off the target at most."""
     extent = max(high - low for low, high in zip(config.bounds[:3], config.bounds[3:], strict=True))
-    return 2 * config.zoom_noise * extent / 2
+    return config.zoom_noise * extent  # training: 2 * zoom_noise cube units, 2 / extent cube units a metre
 
 
 def offline_metrics(policy, files: list[Path], batch_size: int = 8, seed: int = 0) -> dict[str, Any]:
@@ -149,7 +149,6 @@ def offline_metrics(policy, files: list[Path], batch_size: int = 8, seed: int = 
         fine_noisy = policy.predict(batch, zoom_centre=batch["position"] + (uniform * 2 - 1) * reach)
         target = batch["position"].numpy()
         coarse_offsets += list(predicted.zoom_centre.numpy() - target)
-        errors["coarse"] += list(np.linalg.norm(predicted.zoom_centre.numpy() - target, axis=1))
         errors["fine"] += list(np.linalg.norm(fine.position.numpy() - target, axis=1))
         errors["fine_noisy"] += list(np.linalg.norm(fine_noisy.position.numpy() - target, axis=1))
         errors["pipeline"] += list(np.linalg.norm(predicted.position.numpy() - target, axis=1))
@@ -159,12 +158,13 @@ def offline_metrics(policy, files: list[Path], batch_size: int = 8, seed: int = 
         gripper += list(predicted.gripper_open.numpy() == batch["gripper_open"].numpy())
         collision += list(predicted.ignore_collisions.numpy() == batch["ignore_collisions"].numpy())
     right_gripper = np.array(gripper)
+    offsets, keyframe_of = np.abs(np.array(coarse_offsets)), np.array(keyframes)
+    errors["coarse"] = list(np.linalg.norm(offsets, axis=1))
     result: dict[str, Any] = {"inputs": len(indices)}
     for stage, values in errors.items():
         distances = np.array(values)
         result[f"{stage}_within_1cm"] = float(np.mean((distances <= WITHIN_M) & right_gripper))
         result[f"{stage}_median_error_m"] = float(np.median(distances))
-    offsets, keyframe_of = np.abs(np.array(coarse_offsets)), np.array(keyframes)
     pipeline_solved = (np.array(errors["pipeline"]) <= WITHIN_M) & right_gripper
     result |= {
         "coarse_in_zoom_reach": float(np.mean(offsets.max(axis=1) <= reach)),

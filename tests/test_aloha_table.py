@@ -271,7 +271,7 @@ def test_a_budget_sets_the_steps_and_learning_rates(tmp_path, monkeypatch):
         "0.0002",
     ]
     assert Path(argv[argv.index("--data") + 1]).name == "insertion_50hz_120x160"
-    assert "--no-bf16" in argv  # the budget trains in fp32 wherever bf16 is native
+    assert "--no-bf16" in argv  # the table trains in fp32 wherever bf16 is native
     pretrained = []
     monkeypatch.setattr(aloha_table, "run_command", lambda argv, threads, log: pretrained.append(argv))
     gpa = next(c for c in plan.cells if c.policy == "gpa_ram")
