@@ -57,16 +57,17 @@ def test_every_variation_builds_and_is_described(env, panda) -> None:
 
 @pytest.mark.parametrize(("seed", "variation"), [(0, 2), (1, 1)])
 def test_success_only_at_the_scripted_end(env, panda, seed: int, variation: int) -> None:
-    """False at reset, true after the presses (and still once the caps spring back); the caps keep
-    their colour (RLBench's recolouring never runs: its JointCondition never returns (True, True))."""
+    """False at reset, true after the presses (two keyframes per button, RLBench's: above, press;
+    the demo ends pressing the last cap, the earlier ones sprang back); the caps keep their colour
+    (RLBench's recolouring never runs: its JointCondition never returns (True, True))."""
     definition, physics = panda.reset(env, seed, variation)
     assert not definition.success(physics)
     result, _ = panda.assert_heuristic_matches(env, seed, variation)
     assert env.task.progress.success
     count = len(variation_colours(variation))
-    assert len(result.keyframe_steps) == 3 * count
-    assert result.keyframe_actions[:, 8].tolist() == [0.0, 1.0, 1.0] * count
-    assert not any(definition.pressed(physics))  # the springs pushed the caps back up
+    assert len(result.keyframe_steps) == 2 * count
+    assert result.keyframe_actions[:, 8].tolist() == [0.0, 1.0] * count
+    assert definition.pressed(physics) == [i == count - 1 for i in range(MAX_BUTTONS)]
     for i in range(MAX_BUTTONS):
         assert np.allclose(physics.model.ptr.geom(f"button{i}_cap").rgba[:3], CAP_RGB)
 
@@ -83,7 +84,7 @@ def test_pressing_in_the_wrong_order_fails(env, panda) -> None:
     controller = MotionController(env, on_step=keep)
     controller.reset()
     waypoints = env.task.definition.waypoints(env.physics)
-    for waypoint in waypoints[3:] + waypoints[:3]:  # the second button first
+    for waypoint in waypoints[2:] + waypoints[:2]:  # the second button first
         controller.execute(waypoint)
     assert np.all(deepest[:2] > PRESS_THRESHOLD)
     assert not env.task.definition.success(env.physics)

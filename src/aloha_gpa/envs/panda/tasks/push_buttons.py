@@ -24,8 +24,13 @@ RLBench's ``step()`` would turn a cap green only once its condition returns ``(T
 ``JointCondition.condition_met`` always returns ``(met, False)`` (all three RLBench versions), so its
 policies never see which buttons they have pressed, and neither do ours.
 
-Script, per named button (RLBench's waypoint0/1, repeated): 8 cm above the cap (collision-aware),
-down until the fingertips press the cap 5 mm (ignore_collisions), back up (ignore_collisions).
+Script, per named button (RLBench's waypoint0/1, repeated: its ``_move_above_next_target`` moves
+waypoint0 over the next button at the start of each repeat): 8 cm above the cap (collision-aware),
+then down until the fingertips press the cap 5 mm (ignore_collisions); the move to the next
+button starts at the press, so each button gives two keyframes, as RLBench's. (A lift back to the
+first waypoint between them would make the input after it the same scene as the one before the
+press, told apart only by the time channel, which RVT's proprio block nearly erases: README,
+"Overfit check".)
 """
 
 from __future__ import annotations
@@ -63,7 +68,7 @@ PRESS_DEPTH = 0.005
 FINGERTIP_BELOW_TCP = 0.007
 """m: how far the closed fingertips reach past the TCP along the approach."""
 ABOVE = 0.08
-"""m: the TCP above a cap before and after pressing it (RLBench's waypoint0: 8.3 cm over the button)."""
+"""m: the TCP above a cap before pressing it (RLBench's waypoint0: 8.3 cm over the button)."""
 SPAWN_X, SPAWN_Y, MIN_DISTANCE = (0.05, 0.35), (-0.25, 0.25), 0.12
 
 
@@ -138,7 +143,6 @@ class PushButtons(TaskDefinition):
             press = top + [0.0, 0.0, FINGERTIP_BELOW_TCP - PRESS_DEPTH]
             above = top + [0.0, 0.0, ABOVE]
             script += [Waypoint(above, quat, False, False), Waypoint(press, quat, False, True)]
-            script.append(Waypoint(above, quat, False, True))
         return script
 
 
