@@ -47,6 +47,11 @@ POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
 STAGES = ("data", "grasp", "train", "eval", "fps", "table")
 EVAL_SEED = 1000
 """Episode ``i`` of a task uses seed ``EVAL_SEED + i``; the demos use seeds from 0."""
+PROTOCOL = 2
+"""What the policy rows measure, raised whenever the labels, the tasks or the networks change it, so
+rows of another protocol are not kept beside new ones. 1: every input paired with every later
+keyframe; 2: RVT's next-keyframe chains, the Panda tasks checked against RLBench, GPA's fused
+features in the translation heatmap."""
 
 
 def record(root: Path, tasks: list[str], demos: int, jobs: int) -> None:
@@ -131,17 +136,20 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
     """Per policy: the per-task rates and their mean, the curve, the step time, the latency.
 
     A policy without a run under ``root`` keeps its row from the results file already there when
-    that file measured the same experiment (preset, sizes, demos, episodes, seeds); so do the
-    detector's validation and the latency rows when ``root`` has none.
+    that file measured the same experiment (protocol, preset, sizes, demos, episodes, seeds); so
+    does the detector's validation when ``root`` has none. The latency rows time the networks,
+    not a training, so they are kept from any earlier file when ``root`` has none.
     """
     identity = {
+        "protocol": PROTOCOL,
         "preset": args.preset,
         "sizes": preset_keyframe_model(args.preset),
         "demos_per_task": args.demos,
         "episodes_per_task": args.episodes,
         "first_seed": EVAL_SEED,
     }
-    earlier = earlier_results(args.results / "keyframe_compare.json", identity) or {}
+    path = args.results / "keyframe_compare.json"
+    earlier = earlier_results(path, identity) or {}
     kept = earlier.get("policies", {})
     rows = {}
     for policy in POLICIES:
@@ -155,7 +163,7 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
         **identity,
         "policies": rows,
         "detector": _detector_validation(root) or earlier.get("detector"),
-        "latency": latency or earlier.get("latency", []),
+        "latency": latency or (earlier_results(path, {}) or {}).get("latency", []),
     }
 
 

@@ -38,6 +38,7 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
     )
     args.results = results
     identity = {
+        "protocol": keyframe_compare.PROTOCOL,
         "preset": "smoke",
         "sizes": keyframe_compare.preset_keyframe_model("smoke"),
         "demos_per_task": 3,
@@ -68,7 +69,12 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
     assert fresh["bf16"] is False and fresh["machine"] == keyframe_compare.machine()
     assert payload["detector"] == {"position_error_mm": 9.0} and payload["latency"] == [{}]
 
-    args.demos = 20  # another experiment: nothing of the earlier file is kept
+    args.demos = 20  # another experiment: its rows and detector are not kept, the latency is
+    other = keyframe_compare.table(tmp_path / "root", args, latency=[])
+    assert list(other["policies"]) == ["c_ram"] and other["detector"] is None and other["latency"] == [{}]
+    args.demos = 3
+    earlier_protocol = {**identity, "protocol": keyframe_compare.PROTOCOL - 1, "policies": earlier}
+    (results / "keyframe_compare.json").write_text(json.dumps(earlier_protocol))
     assert list(keyframe_compare.table(tmp_path / "root", args, latency=[])["policies"]) == ["c_ram"]
 
 
