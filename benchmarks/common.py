@@ -138,8 +138,9 @@ def require_trained(run: Path, steps: int | None = None) -> None:
 
 
 def in_parallel(function, items: list, jobs: int) -> None:
-    """``function(item, threads)`` for every item, ``jobs`` at a time, threads shared out."""
-    threads = max(1, (os.cpu_count() or 1) // jobs)
+    """``function(item, threads)`` for every item, ``jobs`` at a time, the cores shared out among
+    the jobs that run at once (one item gets them all, whatever ``jobs`` says)."""
+    threads = max(1, (os.cpu_count() or 1) // max(1, min(jobs, len(items))))
     with ThreadPoolExecutor(jobs) as pool:
         for future in [pool.submit(function, item, threads) for item in items]:
             future.result()

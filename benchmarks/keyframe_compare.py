@@ -35,6 +35,7 @@ from common import (
     earlier_results,
     in_parallel,
     machine,
+    merge_rows,
     require_trained,
     run_command,
     run_main,
@@ -138,7 +139,8 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
     A policy without a run under ``root`` keeps its row from the results file already there when
     that file measured the same experiment (protocol, preset, sizes, demos, episodes, seeds); so
     does the detector's validation when ``root`` has none. The latency rows time the networks,
-    not a training, so they are kept from any earlier file when ``root`` has none.
+    not a training: ``root``'s rows replace the earlier file's of the same policy, preset and
+    precision, and the others are kept, whatever the file's experiment.
     """
     identity = {
         "protocol": PROTOCOL,
@@ -163,8 +165,14 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
         **identity,
         "policies": rows,
         "detector": _detector_validation(root) or earlier.get("detector"),
-        "latency": latency or (earlier_results(path, {}) or {}).get("latency", []),
+        "latency": merge_rows(
+            (earlier_results(path, {}) or {}).get("latency", []), latency, key=_latency_key
+        ),
     }
+
+
+def _latency_key(row: dict[str, Any]) -> tuple:
+    return row.get("policy"), row.get("preset"), row.get("precision")
 
 
 def policy_row(root: Path, run: Path, policy: str, episodes: int) -> dict[str, Any]:

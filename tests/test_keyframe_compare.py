@@ -77,6 +77,13 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
     (results / "keyframe_compare.json").write_text(json.dumps(earlier_protocol))
     assert list(keyframe_compare.table(tmp_path / "root", args, latency=[])["policies"]) == ["c_ram"]
 
+    # one policy's latency rows replace its own, the others' stay
+    old = [{"policy": p, "preset": "cpu", "precision": "fp32", "median_ms": 9.0} for p in ("rvt2", "c_ram")]
+    (results / "keyframe_compare.json").write_text(json.dumps({**earlier_protocol, "latency": old}))
+    fresh_latency = [{**old[0], "median_ms": 5.0}]
+    merged = keyframe_compare.table(tmp_path / "root", args, latency=fresh_latency)["latency"]
+    assert merged == [fresh_latency[0], old[1]]
+
 
 def test_runs_and_their_detector_train_in_fp32_on_every_machine(tmp_path, monkeypatch):
     ran = []
