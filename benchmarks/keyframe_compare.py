@@ -3,8 +3,9 @@ eight Panda tasks.
 
 One command records the demos (``--demos`` per task), pretrains one keyframe grasp detector (for
 the ``gpa_*`` policies), trains the keyframe policies multi-task with one preset, evaluates each
-run's last checkpoint (RVT evaluates the final model) on ``--episodes`` per task, times one
-keyframe prediction of each, and writes
+run's last checkpoint (RVT evaluates the final model) on ``--episodes`` per task, measures per
+task which stage of each fails on its own training inputs (``evaluation.keyframe_offline``), times
+one keyframe prediction of each, and writes
 ``benchmarks/results/keyframe_compare.json`` and ``keyframe_compare.png`` (success per task with
 95% intervals, the training curves, the latency). Everything resumes: recordings and training
 runs continue where they stopped, and a finished evaluation is never redone. A policy with no
@@ -24,11 +25,15 @@ import os
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from aloha_gpa.envs import SUITES
+from aloha_gpa.evaluation.keyframe_offline import offline_metrics_per_task, training_files
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 from aloha_gpa.files import write_json
 from aloha_gpa.precision import native_bf16
 from aloha_gpa.training.config import preset_keyframe_model
+from aloha_gpa.training.loading import load_policy
 from common import (
     FP32,
     RESULTS_DIR,
@@ -45,7 +50,7 @@ from common import (
 
 TASKS = SUITES["panda"].tasks
 POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
-STAGES = ("data", "grasp", "train", "eval", "fps", "table")
+STAGES = ("data", "grasp", "train", "eval", "offline", "fps", "table")
 EVAL_SEED = 1000
 """Episode ``i`` of a task uses seed ``EVAL_SEED + i``; the demos use seeds from 0."""
 PROTOCOL = 2
@@ -118,6 +123,24 @@ def evaluate(root: Path, args: argparse.Namespace) -> None:
     in_parallel(one, list(args.policies), args.jobs)
 
 
+def offline_file(root: Path, policy: str) -> Path:
+    return root / "offline" / f"{policy}.json"
+
+
+def offline(root: Path, args: argparse.Namespace) -> None:
+    """Per task, each run's per-stage errors on its training inputs (skipped when measured)."""
+    torch.set_num_threads(os.cpu_count() or 1)
+    for policy in args.policies:
+        out = offline_file(root, policy)
+        if out.is_file():
+            continue
+        run = root / "runs" / policy
+        require_trained(run)
+        model, _ = load_policy(run / "checkpoints" / "last")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_json(out, offline_metrics_per_task(model, training_files(run)))
+
+
 def read_curve(run: Path) -> dict[str, list]:
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line]
     train = [(r["step"], r["loss"]) for r in records if "loss" in r]
@@ -181,12 +204,14 @@ def policy_row(root: Path, run: Path, policy: str, episodes: int) -> dict[str, A
     curve = read_curve(run)
     steps = trained_step(run)
     info = evaluation_folder(root, policy, episodes) / "eval_info.json"
+    stages = offline_file(root, policy)
     return {
         "steps": steps,
         "batch_size": config["batch_size"],
         "seconds_per_step": curve["seconds"] / steps if curve["seconds"] and steps else None,
         "curve": curve,
         "evaluation": json.loads(info.read_text())["summary"] if info.is_file() else None,
+        "offline": json.loads(stages.read_text()) if stages.is_file() else None,
         "bf16": config["bf16"],
         "measured": today(),
         "machine": machine(),
@@ -215,6 +240,18 @@ def print_table(payload: dict[str, Any]) -> None:
         print(f"{task:<30}" + "".join(f"{cell:>26}" for cell in cells))
     means = [f"{payload['policies'][p]['evaluation']['average_rate']:.1%}" for p in policies]
     print(f"{'average (mean of tasks)':<30}" + "".join(f"{m:>26}" for m in means))
+    diagnosed = [p for p in policies if payload["policies"][p].get("offline")]
+    if diagnosed:
+        print("\non the training inputs: pipeline within 1 cm / coarse point in reach / rotation")
+        for task in payload["policies"][diagnosed[0]]["offline"]:
+            cells = [_stages_cell(payload["policies"][p]["offline"][task]) for p in diagnosed]
+            print(f"{task:<30}" + "".join(f"{cell:>26}" for cell in cells))
+
+
+def _stages_cell(metrics: dict[str, Any]) -> str:
+    """One task's offline metric as ``pipeline / reach / rotation`` (module docstring)."""
+    names = ("pipeline_within_1cm", "coarse_in_zoom_reach", "rotation_within_1_bin")
+    return " / ".join(f"{metrics[name]:.0%}" for name in names)
 
 
 def plot(payload: dict[str, Any], out: Path) -> Path:
@@ -287,6 +324,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         train(root, args)
     if "eval" in stages:
         evaluate(root, args)
+    if "offline" in stages:
+        offline(root, args)
     latency_file = root / "latency.json"
     if "fps" in stages:
         precisions = ("fp32", "bf16") if native_bf16() else ("fp32",)  # emulated bf16: hours

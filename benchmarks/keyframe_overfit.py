@@ -7,14 +7,10 @@ and writes ``benchmarks/results/keyframe_overfit.json`` (one row per task, polic
 count, stamped with the machine, the date, the commit measured and the training wall time; use one
 ``--root`` per demo count):
 
-- offline, on every distinct training input (the training demos' (input, next keyframe) pairs):
-  the share whose decoded position lies within 1 cm of the target with the right gripper state,
-  for the coarse point, for the fine stage zoomed at the true keyframe (the fine stage alone), at
-  the true keyframe plus the zoom noise of training, and for the whole pipeline (also per target
-  keyframe); the median position errors (the coarse one also across and along z); the share of
-  coarse points inside the box of zoom centres the fine stage was trained on; the share with all
-  three rotation bins within one bin; the gripper and collision accuracies. A failure thus says
-  which stage fails;
+- offline, on every distinct training input (the training demos' (input, next keyframe) pairs),
+  ``aloha_gpa.evaluation.keyframe_offline``: the share within 1 cm with the right gripper for the
+  coarse point, the fine stage alone and the whole pipeline, and the rotation and flag
+  accuracies, so a failure says which stage fails;
 - online: success on the training scenes (each training demo's seed and variation) and on
   ``--episodes`` held-out scenes (seeds from 1000, the comparison's protocol).
 
@@ -34,19 +30,16 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from torch.utils.data import default_collate
 from tqdm import tqdm
 
-from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files, split_per_task
 from aloha_gpa.data.keyframe_episode import read_keyframe_episode
 from aloha_gpa.envs import SUITES
 from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes, run_episode
+from aloha_gpa.evaluation.keyframe_offline import offline_metrics, training_files
 from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
-from aloha_gpa.rotation_bins import quaternion_to_bins
 from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import load_run_config
 from common import (
@@ -63,9 +56,6 @@ from common import (
     trained_step,
 )
 from keyframe_compare import EVAL_SEED, read_curve
-
-WITHIN_M = 0.01
-"""An input counts as solved when its decoded position is this close and its gripper state right."""
 
 
 def record(root: Path, task: str, demos: int) -> None:
@@ -102,82 +92,6 @@ def train(root: Path, args: argparse.Namespace) -> Path:
         run_command(argv, threads, log)
     require_trained(run, args.steps)
     return run
-
-
-def training_files(run: Path) -> list[Path]:
-    """The run's training episodes: its data split again with its own fraction and seed."""
-    config = load_run_config(run)
-    files = keyframe_files([Path(folder) for folder in config.data], config.tasks)
-    return split_per_task(files, config.val_fraction, config.seed)[0]
-
-
-def zoom_reach_m(config) -> float:
-    """Metres per axis by which training moves the fine stage's zoom centre off the target at most."""
-    extent = max(high - low for low, high in zip(config.bounds[:3], config.bounds[3:], strict=True))
-    return config.zoom_noise * extent  # training: 2 * zoom_noise cube units, 2 / extent cube units a metre
-
-
-def offline_metrics(policy, files: list[Path], batch_size: int = 8, seed: int = 0) -> dict[str, Any]:
-    """The per-stage errors on every distinct training input (module docstring).
-
-    Besides the shares within 1 cm, two measures say whether a pipeline miss is the coarse stage's or
-    the fine stage's: the share of coarse points inside the box the fine stage was trained on (zoom
-    centres up to :func:`zoom_reach_m` off the target per axis), and the fine stage zoomed at the
-    target plus noise drawn as in training (``seed``). The pipeline's 1 cm share is also given per
-    target keyframe (its index in the demo's chain), to name the keyframe that fails.
-    """
-    config = policy.config
-    dataset = KeyframeDataset(
-        files, cameras=config.cameras, max_points=config.max_points, bounds=config.bounds, task_uniform=False
-    )
-    seen, indices, keyframes = set(), [], []
-    for index in range(len(dataset)):
-        _, item = dataset.locate(index)
-        if (item.episode, item.step) not in seen:
-            seen.add((item.episode, item.step))
-            indices.append(index)
-            keyframes.append(item.keyframe)
-    reach = zoom_reach_m(config)
-    generator = torch.Generator().manual_seed(seed)
-    errors: dict[str, list] = {"coarse": [], "fine": [], "fine_noisy": [], "pipeline": []}
-    coarse_offsets, rotation, gripper, collision = [], [], [], []
-    for start in tqdm(range(0, len(indices), batch_size), desc="offline", unit="batch"):
-        batch = default_collate([dataset[i] for i in indices[start : start + batch_size]])
-        predicted = policy.predict(batch)
-        fine = policy.predict(batch, zoom_centre=batch["position"])
-        uniform = torch.rand(batch["position"].shape, generator=generator, dtype=batch["position"].dtype)
-        fine_noisy = policy.predict(batch, zoom_centre=batch["position"] + (uniform * 2 - 1) * reach)
-        target = batch["position"].numpy()
-        coarse_offsets += list(predicted.zoom_centre.numpy() - target)
-        errors["fine"] += list(np.linalg.norm(fine.position.numpy() - target, axis=1))
-        errors["fine_noisy"] += list(np.linalg.norm(fine_noisy.position.numpy() - target, axis=1))
-        errors["pipeline"] += list(np.linalg.norm(predicted.position.numpy() - target, axis=1))
-        bins = quaternion_to_bins(batch["quaternion"].double().numpy(), config.rotation_resolution_deg)
-        off = np.abs(predicted.rotation_bins.numpy() - bins) % config.n_bins
-        rotation += list(np.minimum(off, config.n_bins - off).max(axis=1) <= 1)
-        gripper += list(predicted.gripper_open.numpy() == batch["gripper_open"].numpy())
-        collision += list(predicted.ignore_collisions.numpy() == batch["ignore_collisions"].numpy())
-    right_gripper = np.array(gripper)
-    offsets, keyframe_of = np.abs(np.array(coarse_offsets)), np.array(keyframes)
-    errors["coarse"] = list(np.linalg.norm(offsets, axis=1))
-    result: dict[str, Any] = {"inputs": len(indices)}
-    for stage, values in errors.items():
-        distances = np.array(values)
-        result[f"{stage}_within_1cm"] = float(np.mean((distances <= WITHIN_M) & right_gripper))
-        result[f"{stage}_median_error_m"] = float(np.median(distances))
-    pipeline_solved = (np.array(errors["pipeline"]) <= WITHIN_M) & right_gripper
-    result |= {
-        "coarse_in_zoom_reach": float(np.mean(offsets.max(axis=1) <= reach)),
-        "coarse_median_error_xy_m": float(np.median(np.linalg.norm(offsets[:, :2], axis=1))),
-        "coarse_median_error_z_m": float(np.median(offsets[:, 2])),
-        "pipeline_within_1cm_by_keyframe": {
-            str(k): float(np.mean(pipeline_solved[keyframe_of == k])) for k in np.unique(keyframe_of)
-        },
-        "rotation_within_1_bin": float(np.mean(rotation)),
-        "gripper_accuracy": float(np.mean(gripper)),
-        "collision_accuracy": float(np.mean(collision)),
-    }
-    return result
 
 
 def training_scenes(policy, info: dict[str, Any], task: str, files: list[Path]) -> dict[str, Any]:

@@ -93,3 +93,28 @@ def test_runs_and_their_detector_train_in_fp32_on_every_machine(tmp_path, monkey
     keyframe_compare.train(tmp_path, args)
     assert [argv[0] for argv in ran] == ["pretrain-grasp", "train"]
     assert all(argv[-1] == "--no-bf16" for argv in ran)  # rows from bf16-native machines compare
+
+
+def test_the_offline_stage_measures_each_trained_run_once_and_its_row_carries_it(tmp_path, monkeypatch):
+    measured = []
+
+    def per_task(model, files):
+        measured.append((model, files))
+        return {"open_drawer": {"pipeline_within_1cm": 0.5, "coarse_in_zoom_reach": 1.0}}
+
+    monkeypatch.setattr(keyframe_compare, "load_policy", lambda checkpoint: (checkpoint, {}))
+    monkeypatch.setattr(keyframe_compare, "training_files", lambda run: [run / "episode_0.hdf5"])
+    monkeypatch.setattr(keyframe_compare, "offline_metrics_per_task", per_task)
+    args = argparse.Namespace(policies=["rvt2"])
+    run = tmp_path / "runs" / "rvt2"
+    fake_run(run, 3000, 6000)
+    with pytest.raises(RuntimeError, match="stopped early"):  # a run short of its budget is not measured
+        keyframe_compare.offline(tmp_path, args)
+    (run / "checkpoints" / "last" / "trainer.json").write_text('{"step": 6000}')
+    keyframe_compare.offline(tmp_path, args)
+    keyframe_compare.offline(tmp_path, args)  # measured once
+    assert measured == [(run / "checkpoints" / "last", [run / "episode_0.hdf5"])]
+    (run / "config.json").write_text(json.dumps({"train": {"steps": 6000, "batch_size": 8, "bf16": False}}))
+    (run / "metrics.jsonl").write_text('{"step": 6000, "loss": 1.5, "time_s": 8.0}\n')
+    row = keyframe_compare.policy_row(tmp_path, run, "rvt2", episodes=2)
+    assert row["offline"]["open_drawer"]["pipeline_within_1cm"] == 0.5

@@ -267,7 +267,7 @@ def split_per_task(files: Sequence[Path], val_fraction: float, seed: int) -> tup
     """Seeded episode split of each task's files (``split_episodes``), so every task is in both."""
     by_task: dict[str, list[Path]] = {}
     for path in files:
-        by_task.setdefault(_task_of(path), []).append(path)
+        by_task.setdefault(episode_task(path), []).append(path)
     train, val = [], []
     for task, paths in sorted(by_task.items()):
         if len(paths) < 2:
@@ -278,7 +278,8 @@ def split_per_task(files: Sequence[Path], val_fraction: float, seed: int) -> tup
     return train, val
 
 
-def _task_of(path: Path) -> str:
+def episode_task(path: Path) -> str:
+    """The task a keyframe episode file was recorded on (its ``task`` attribute)."""
     with h5py.File(path, "r") as file:
         return str(file.attrs.get("task", ""))
 
@@ -301,7 +302,7 @@ def keyframe_files(folders: Sequence[str | os.PathLike], tasks: Sequence[str] | 
         )
     if tasks is None:
         return files
-    task_of = {path: _task_of(path) for path in files}
+    task_of = {path: episode_task(path) for path in files}
     found = sorted(set(task_of.values()))
     if missing := [task for task in tasks if task not in found]:
         raise ValueError(f"tasks: no episodes of {missing}; tasks found: {found}")
