@@ -80,3 +80,12 @@ def test_format_table_lists_each_stage_with_counts_and_intervals():
     assert lines[5].endswith(f"[{low:6.1%}, {high:6.1%}]")
     assert lines[6].split()[:4] == ["strict", "success", "2/4", "50.0%"]
     assert lines[7].startswith("mean return 275.0")
+
+
+def test_a_wilson_interval_holds_its_rate_at_none_and_all():
+    """Rounding once left n/n a high bound just short of 1, which a plot's error bar refused."""
+    for n in range(1, 401):
+        for successes in (0, 1, n - 1, n):
+            low, high = wilson_interval(successes, n)
+            assert low <= successes / n <= high
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0

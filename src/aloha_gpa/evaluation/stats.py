@@ -20,7 +20,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     denominator = 1 + z * z / n
     center = (p + z * z / (2 * n)) / denominator
     half = z / denominator * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, center - half), min(1.0, center + half)
+    # the bounds hold the rate itself: rounding left 0/n a low bound of 1e-17 and n/n a high one short of 1
+    return min(p, max(0.0, center - half)), max(p, min(1.0, center + half))
 
 
 def success_rate(successes: int, n: int) -> dict[str, Any]:
