@@ -66,13 +66,7 @@ def offline_metrics(policy, files: Sequence[Path], batch_size: int = 8, seed: in
         bounds=config.bounds,
         task_uniform=False,
     )
-    seen, indices, keyframes = set(), [], []
-    for index in range(len(dataset)):
-        _, item = dataset.locate(index)
-        if (item.episode, item.step) not in seen:
-            seen.add((item.episode, item.step))
-            indices.append(index)
-            keyframes.append(item.keyframe)
+    indices, keyframes = _distinct_inputs(dataset)
     reach = zoom_reach_m(config)
     generator = torch.Generator().manual_seed(seed)
     errors: dict[str, list] = {"coarse": [], "fine": [], "fine_noisy": [], "pipeline": []}
@@ -114,6 +108,18 @@ def offline_metrics(policy, files: Sequence[Path], batch_size: int = 8, seed: in
         "collision_accuracy": float(np.mean(collision)),
     }
     return result
+
+
+def _distinct_inputs(dataset: KeyframeDataset) -> tuple[list[int], list[int]]:
+    """The dataset index of each input frame's first pair, and the chain index of its target keyframe."""
+    seen, indices, keyframes = set(), [], []
+    for index in range(len(dataset)):
+        _, item = dataset.locate(index)
+        if (item.episode, item.step) not in seen:
+            seen.add((item.episode, item.step))
+            indices.append(index)
+            keyframes.append(item.keyframe)
+    return indices, keyframes
 
 
 def offline_metrics_per_task(policy, files: Sequence[Path], **kwargs: Any) -> dict[str, dict[str, Any]]:
