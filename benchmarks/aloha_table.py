@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from aloha_gpa.evaluation import wilson_interval
+from aloha_gpa.evaluation import ordering, wilson_interval
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
 from common import (
@@ -58,6 +58,8 @@ cores (``gpa_ram``: 0.75 s a step on the AVX2 EPYC, ``benchmarks/aloha_step.py``
 detector and run train in fp32 (``common.FP32``)."""
 EVAL_SEED = 1000
 """Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
+CLAIMS = (("gpa_ram", "act"), ("gpa_ram", "ram"), ("ram", "act"))
+"""The paper's orderings (first > second), judged per setting on the final stage's successes."""
 STRIDE = 32
 """The ResNet trunk's stride: an HxW image gives (H/32)(W/32) tokens per camera."""
 
@@ -471,12 +473,36 @@ def table(plan: Plan, layout: Layout, cells: list[Cell], results: Path) -> dict[
     def in_plan_order(merged: list[dict[str, Any]]) -> list[dict[str, Any]]:
         return sorted(merged, key=lambda r: order.get(row_key(r), len(order)))
 
+    merged = in_plan_order(merge_rows(earlier.get("rows", []), rows, row_key))
     return {
         "machine": machine(),
         **identity,
-        "rows": in_plan_order(merge_rows(earlier.get("rows", []), rows, row_key)),
+        "rows": merged,
         "learning_curves": in_plan_order(merge_rows(earlier.get("learning_curves", []), curves, row_key)),
+        "orderings": orderings(merged),
     }
+
+
+def orderings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each of ``CLAIMS`` in every setting (everything of :func:`row_key` but the policy) where
+    both policies have a row: their success, the difference's 95% interval, and whether it
+    supports the claim, contradicts it or cannot separate the two."""
+    settings: dict[tuple, dict[str, dict[str, Any]]] = {}
+    for r in rows:
+        settings.setdefault(row_key(r)[1:], {})[r["policy"]] = r
+    judged = []
+    for by_policy in settings.values():
+        for a, b in CLAIMS:
+            if a in by_policy and b in by_policy:
+                first, second = by_policy[a], by_policy[b]
+                claim = ordering(
+                    f"{a} > {b}",
+                    (first["success"], first["episodes"]),
+                    (second["success"], second["episodes"]),
+                )
+                setting = {name: first[name] for name in ("task", "control_hz", "train_seed", "checkpoint")}
+                judged.append({**setting, "inference": first["inference"], **claim})
+    return judged
 
 
 def job_key(job: EvalJob) -> tuple:
@@ -545,6 +571,17 @@ def print_table(payload: dict[str, Any], checkpoint: str = "best") -> None:
             f"{setting} {r['tokens_per_camera']:>4} {r['inference']:<8} {cells}  {strict:.0%} {fps:>5} "
             f"{r['steps']:>6} {r['train_minutes']:>6.1f}"
         )
+
+    for claim in payload.get("orderings", []):
+        if claim["checkpoint"] == checkpoint:
+            low, high = claim["ci95"]
+            setting = (
+                f"{claim['task']} {claim['control_hz']} Hz seed {claim['train_seed']} {claim['inference']}"
+            )
+            print(
+                f"{setting}: {claim['claim']} {claim['difference']:+.0%} [{low:+.0%} to {high:+.0%}], "
+                f"{claim['verdict']}"
+            )
 
 
 def plot(payload: dict[str, Any], out: Path, checkpoint: str = "best") -> Path:

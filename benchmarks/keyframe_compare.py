@@ -28,6 +28,7 @@ from typing import Any
 import torch
 
 from aloha_gpa.envs import SUITES
+from aloha_gpa.evaluation import ordering
 from aloha_gpa.evaluation.keyframe_offline import offline_metrics_per_task, training_files
 from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
 from aloha_gpa.files import write_json
@@ -58,6 +59,8 @@ PROTOCOL = 2
 rows of another protocol are not kept beside new ones. 1: every input paired with every later
 keyframe; 2: RVT's next-keyframe chains, the Panda tasks checked against RLBench, GPA's fused
 features in the translation heatmap."""
+CLAIMS = (("gpa_rvt2", "rvt2"), ("gpa_c2f_ram", "c2f_ram"), ("c2f_ram", "c_ram"))
+"""The paper's orderings (first >= second), judged on the pooled held-out episodes of both rows."""
 
 
 def record(root: Path, tasks: list[str], demos: int, jobs: int) -> None:
@@ -187,11 +190,25 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
         "machine": machine(),
         **identity,
         "policies": rows,
+        "orderings": orderings(rows),
         "detector": _detector_validation(root) or earlier.get("detector"),
         "latency": merge_rows(
             (earlier_results(path, {}) or {}).get("latency", []), latency, key=_latency_key
         ),
     }
+
+
+def orderings(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each of ``CLAIMS`` whose two rows are evaluated: their pooled rates, the difference's 95%
+    interval and whether it supports the claim, contradicts it or cannot separate the two."""
+    pooled = {policy: _pooled(row["evaluation"]) for policy, row in rows.items() if row.get("evaluation")}
+    return [ordering(f"{a} >= {b}", pooled[a], pooled[b]) for a, b in CLAIMS if a in pooled and b in pooled]
+
+
+def _pooled(summary: dict[str, Any]) -> tuple[int, int]:
+    """Successes and episodes over every task of an evaluation summary."""
+    tasks = summary["tasks"].values()
+    return sum(rate["successes"] for rate in tasks), sum(rate["episodes"] for rate in tasks)
 
 
 def _latency_key(row: dict[str, Any]) -> tuple:
@@ -240,6 +257,9 @@ def print_table(payload: dict[str, Any]) -> None:
         print(f"{task:<30}" + "".join(f"{cell:>26}" for cell in cells))
     means = [f"{payload['policies'][p]['evaluation']['average_rate']:.1%}" for p in policies]
     print(f"{'average (mean of tasks)':<30}" + "".join(f"{m:>26}" for m in means))
+    for claim in payload.get("orderings", []):
+        low, high = claim["ci95"]
+        print(f"{claim['claim']}: {claim['difference']:+.1%} [{low:+.1%} to {high:+.1%}], {claim['verdict']}")
     diagnosed = [p for p in policies if payload["policies"][p].get("offline")]
     if diagnosed:
         print("\non the training inputs: pipeline within 1 cm / coarse point in reach / rotation")

@@ -228,6 +228,28 @@ def test_rows_of_an_earlier_results_file_are_kept_in_plan_order(tmp_path):
         aloha_table.table(PLAN, aloha_table.Layout(tmp_path), list(PLAN.cells), results)
 
 
+def test_the_papers_orderings_are_judged_per_setting_where_both_policies_have_a_row():
+    def measured(policy, checkpoint, success, episodes=100):
+        return {**earlier_row(policy, checkpoint), "success": success, "episodes": episodes}
+
+    rows = [
+        measured("act", "last", 40),
+        measured("gpa_ram", "last", 62),
+        measured("ram", "last", 50),
+        measured("gpa_ram", "best", 70),  # no act or ram row at "best": nothing to judge
+        measured("act", "last", 10, episodes=50),  # another episode count: another setting
+    ]
+    judged = {(o["checkpoint"], o["claim"]): o for o in aloha_table.orderings(rows)}
+    assert set(judged) == {("last", "gpa_ram > act"), ("last", "gpa_ram > ram"), ("last", "ram > act")}
+    assert judged["last", "gpa_ram > act"]["verdict"] == "supported"
+    assert judged["last", "gpa_ram > ram"]["verdict"] == "not separated"
+    assert (judged["last", "ram > act"]["a"]["successes"], judged["last", "ram > act"]["b"]["successes"]) == (
+        50,
+        40,
+    )
+    assert judged["last", "ram > act"]["task"] == "transfer_cube"
+
+
 def test_a_row_rebuilt_from_a_run_replaces_the_earlier_one():
     earlier = [earlier_row("act", "best"), earlier_row("act", "last")]
     rebuilt = [earlier_row("act", "last", measured="2026-12-18")]

@@ -45,7 +45,8 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
         "episodes_per_task": 2,
         "first_seed": keyframe_compare.EVAL_SEED,
     }
-    earlier = {"rvt2": {"steps": 4, "evaluation": {"average_rate": 0.5}}, "c_ram": {"steps": 1}}
+    summary = {"average_rate": 0.5, "tasks": {"open_drawer": {"successes": 1, "episodes": 2}}}
+    earlier = {"rvt2": {"steps": 4, "evaluation": summary}, "c_ram": {"steps": 1}}
     results.mkdir()
     (results / "keyframe_compare.json").write_text(
         json.dumps(
@@ -118,3 +119,18 @@ def test_the_offline_stage_measures_each_trained_run_once_and_its_row_carries_it
     (run / "metrics.jsonl").write_text('{"step": 6000, "loss": 1.5, "time_s": 8.0}\n')
     row = keyframe_compare.policy_row(tmp_path, run, "rvt2", episodes=2)
     assert row["offline"]["open_drawer"]["pipeline_within_1cm"] == 0.5
+
+
+def test_the_papers_orderings_are_judged_on_pooled_episodes_where_both_rows_exist():
+    def row(*successes):
+        tasks = {f"task{i}": {"successes": k, "episodes": 50} for i, k in enumerate(successes)}
+        return {"evaluation": {"tasks": tasks}}
+
+    rows = {"c2f_ram": row(40, 22), "c_ram": row(20, 10), "rvt2": row(1, 2), "gpa_rvt2": {"evaluation": None}}
+    (claim,) = keyframe_compare.orderings(rows)  # gpa_rvt2 is not evaluated, gpa_c2f_ram has no row
+    assert claim["claim"] == "c2f_ram >= c_ram" and claim["verdict"] == "supported"
+    assert (claim["a"]["successes"], claim["a"]["episodes"]) == (62, 100)
+    assert (claim["b"]["successes"], claim["b"]["episodes"]) == (30, 100)
+    rows["gpa_rvt2"] = row(0, 1)
+    verdicts = {c["claim"]: c["verdict"] for c in keyframe_compare.orderings(rows)}
+    assert verdicts == {"gpa_rvt2 >= rvt2": "not separated", "c2f_ram >= c_ram": "supported"}

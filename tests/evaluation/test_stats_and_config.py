@@ -1,4 +1,4 @@
-"""The Wilson interval and EvalConfig's checks."""
+"""The Wilson interval, the interval of a rate difference, and EvalConfig's checks."""
 
 import dataclasses
 import math
@@ -6,7 +6,7 @@ import math
 import pytest
 
 from aloha_gpa.envs import EnvConfig, RenderConfig
-from aloha_gpa.evaluation import EvalConfig, wilson_interval
+from aloha_gpa.evaluation import EvalConfig, difference_interval, ordering, wilson_interval
 
 
 def wilson_by_formula(k, n, z=1.96):
@@ -34,6 +34,35 @@ def test_wilson_interval_widens_with_z_and_rejects_bad_counts():
         wilson_interval(0, 0)
     with pytest.raises(ValueError, match=r"^successes: expected 0\.\.10, got 11$"):
         wilson_interval(11, 10)
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "published"),
+    [  # Newcombe (1998), Statistics in Medicine 17:873, Table II, method 10
+        ((56, 70), (48, 80), (0.0524, 0.3339)),
+        ((9, 10), (3, 10), (0.1705, 0.8090)),
+        ((5, 56), (0, 29), (-0.0381, 0.1926)),
+        ((10, 10), (0, 20), (0.6791, 1.0)),
+    ],
+)
+def test_difference_interval_matches_newcombes_published_values(a, b, published):
+    low, high = difference_interval(*a, *b)
+    assert (round(low, 4), round(high, 4)) == published
+    mirrored = difference_interval(*b, *a)
+    assert mirrored == pytest.approx((-high, -low), abs=1e-12)
+
+
+def test_ordering_names_its_verdict_from_the_difference_interval():
+    assert ordering("a > b", (56, 70), (48, 80))["verdict"] == "supported"
+    assert ordering("b > a", (48, 80), (56, 70))["verdict"] == "contradicted"
+    tied = ordering("a > b", (5, 56), (0, 29))
+    assert tied["verdict"] == "not separated"
+    assert tied["a"]["successes"] == 5 and tied["b"]["episodes"] == 29
+    assert tied["difference"] == pytest.approx(5 / 56)
+    # overlapping Wilson intervals (12.3-19.4% and 6.4-11.9% do not; these do) can still separate
+    overlapping = ordering("a > b", (62, 400), (38, 400))
+    assert wilson_interval(62, 400)[0] < wilson_interval(38, 400)[1]
+    assert overlapping["verdict"] == "supported"
 
 
 def test_eval_config_defaults_and_seeds():

@@ -11,7 +11,7 @@ from aloha_gpa.evaluation.config import EvalConfig
 from aloha_gpa.evaluation.oracle import ScriptedOracle
 from aloha_gpa.evaluation.results import INFO_FILE, EpisodeRecord, EvalResult
 from aloha_gpa.evaluation.rollout import EvalPolicy, StepLogger, evaluate, make_vector_env
-from aloha_gpa.evaluation.stats import wilson_interval
+from aloha_gpa.evaluation.stats import difference_interval, ordering, wilson_interval
 
 __all__ = [
     "INFO_FILE",
@@ -21,7 +21,9 @@ __all__ = [
     "EvalResult",
     "ScriptedOracle",
     "StepLogger",
+    "difference_interval",
     "evaluate",
     "make_vector_env",
+    "ordering",
     "wilson_interval",
 ]
