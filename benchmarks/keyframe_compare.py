@@ -201,14 +201,12 @@ def table(root: Path, args: argparse.Namespace, latency: list[dict]) -> dict[str
 def orderings(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """Each of ``CLAIMS`` whose two rows are evaluated: their pooled rates, the difference's 95%
     interval and whether it supports the claim, contradicts it or cannot separate the two."""
-    pooled = {policy: _pooled(row["evaluation"]) for policy, row in rows.items() if row.get("evaluation")}
+    pooled = {
+        policy: (row["evaluation"]["pooled"]["successes"], row["evaluation"]["pooled"]["episodes"])
+        for policy, row in rows.items()
+        if row.get("evaluation")
+    }
     return [ordering(f"{a} >= {b}", pooled[a], pooled[b]) for a, b in CLAIMS if a in pooled and b in pooled]
-
-
-def _pooled(summary: dict[str, Any]) -> tuple[int, int]:
-    """Successes and episodes over every task of an evaluation summary."""
-    tasks = summary["tasks"].values()
-    return sum(rate["successes"] for rate in tasks), sum(rate["episodes"] for rate in tasks)
 
 
 def _latency_key(row: dict[str, Any]) -> tuple:

@@ -45,7 +45,7 @@ def test_a_policy_without_a_run_keeps_its_earlier_row(tmp_path):
         "episodes_per_task": 2,
         "first_seed": keyframe_compare.EVAL_SEED,
     }
-    summary = {"average_rate": 0.5, "tasks": {"open_drawer": {"successes": 1, "episodes": 2}}}
+    summary = {"average_rate": 0.5, "pooled": {"successes": 1, "episodes": 2}}
     earlier = {"rvt2": {"steps": 4, "evaluation": summary}, "c_ram": {"steps": 1}}
     results.mkdir()
     (results / "keyframe_compare.json").write_text(
@@ -122,9 +122,8 @@ def test_the_offline_stage_measures_each_trained_run_once_and_its_row_carries_it
 
 
 def test_the_papers_orderings_are_judged_on_pooled_episodes_where_both_rows_exist():
-    def row(*successes):
-        tasks = {f"task{i}": {"successes": k, "episodes": 50} for i, k in enumerate(successes)}
-        return {"evaluation": {"tasks": tasks}}
+    def row(*successes):  # an evaluation summary as keyframe_eval writes it (the fields that matter)
+        return {"evaluation": {"pooled": {"successes": sum(successes), "episodes": 50 * len(successes)}}}
 
     rows = {"c2f_ram": row(40, 22), "c_ram": row(20, 10), "rvt2": row(1, 2), "gpa_rvt2": {"evaluation": None}}
     (claim,) = keyframe_compare.orderings(rows)  # gpa_rvt2 is not evaluated, gpa_c2f_ram has no row

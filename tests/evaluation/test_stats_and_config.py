@@ -59,7 +59,7 @@ def test_ordering_names_its_verdict_from_the_difference_interval():
     assert tied["verdict"] == "not separated"
     assert tied["a"]["successes"] == 5 and tied["b"]["episodes"] == 29
     assert tied["difference"] == pytest.approx(5 / 56)
-    # overlapping Wilson intervals (12.3-19.4% and 6.4-11.9% do not; these do) can still separate
+    # two rates whose Wilson intervals overlap can still be separated by the difference interval
     overlapping = ordering("a > b", (62, 400), (38, 400))
     assert wilson_interval(62, 400)[0] < wilson_interval(38, 400)[1]
     assert overlapping["verdict"] == "supported"
