@@ -28,10 +28,10 @@ from torch import nn
 from torch.utils.data import Dataset, default_collate
 
 from aloha_gpa.models import POLICY_NAMES
-from aloha_gpa.models.factory import build_policy
-from aloha_gpa.models.gpa import GraspPoseDetector
+from aloha_gpa.models.chunk.factory import build_policy
+from aloha_gpa.models.chunk.gpa import GraspPoseDetector
+from aloha_gpa.training.chunk.family import ChunkFamily
 from aloha_gpa.training.config import TrainConfig, make_train_config
-from aloha_gpa.training.families import ChunkFamily
 from aloha_gpa.training.trainer import make_optimizer
 from common import machine, today, write_result
 

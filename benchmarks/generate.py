@@ -14,7 +14,7 @@ import argparse
 import tempfile
 import time
 
-from aloha_gpa.data.generate import GenerateConfig, generate
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from common import RESULTS_DIR, machine, write_result
 

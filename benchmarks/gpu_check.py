@@ -51,16 +51,17 @@ from typing import Any
 
 import torch
 
-from aloha_gpa.data.generate import GenerateConfig, generate
-from aloha_gpa.data.keyframe_generate import KeyframeGenerateConfig, generate_keyframes
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate
+from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_keyframes
 from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig, load
 from aloha_gpa.envs.aloha.constants import ACTION_SIZES, STATE_SIZE
 from aloha_gpa.envs.rendering import CameraRig
-from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
-from aloha_gpa.evaluation.speed import SpeedSetting, fps_rows, matmul_peak
+from aloha_gpa.evaluation.chunk.speed import SpeedSetting, fps_rows
+from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
+from aloha_gpa.evaluation.timing import matmul_peak
 from aloha_gpa.files import write_json
 from aloha_gpa.models import POLICY_NAMES, mamba, mamba2
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
+from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.precision import native_bf16
 from aloha_gpa.training import (
     make_grasp_config,

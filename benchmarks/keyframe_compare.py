@@ -1,4 +1,4 @@
-"""The discrete comparison: ``rvt2``, ``c2f_ram``, ``c_ram``, ``gpa_rvt2``, ``gpa_c2f_ram`` on the
+"""The keyframe comparison: ``rvt2``, ``c2f_ram``, ``c_ram``, ``gpa_rvt2``, ``gpa_c2f_ram`` on the
 eight Panda tasks.
 
 One command records the demos (``--demos`` per task), pretrains one keyframe grasp detector (for
@@ -29,8 +29,8 @@ import torch
 
 from aloha_gpa.envs import SUITES
 from aloha_gpa.evaluation import ordering
-from aloha_gpa.evaluation.keyframe_offline import offline_metrics_per_task, training_files
-from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
+from aloha_gpa.evaluation.keyframe.offline import offline_metrics_per_task, training_files
+from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
 from aloha_gpa.files import write_json
 from aloha_gpa.precision import native_bf16
 from aloha_gpa.training.config import preset_keyframe_model

@@ -8,7 +8,7 @@ count, stamped with the machine, the date, the commit measured and the training 
 ``--root`` per demo count):
 
 - offline, on every distinct training input (the training demos' (input, next keyframe) pairs),
-  ``aloha_gpa.evaluation.keyframe_offline``: the share within 1 cm with the right gripper for the
+  ``aloha_gpa.evaluation.keyframe.offline``: the share within 1 cm with the right gripper for the
   coarse point, the fine stage alone and the whole pipeline, and the rotation and flag
   accuracies, so a failure says which stage fails;
 - online: success on the training scenes (each training demo's seed and variation) and on
@@ -33,13 +33,13 @@ from typing import Any
 import torch
 from tqdm import tqdm
 
-from aloha_gpa.data.keyframe_episode import read_keyframe_episode
+from aloha_gpa.data.keyframe.episode import read_keyframe_episode
 from aloha_gpa.envs import SUITES
-from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes, run_episode
-from aloha_gpa.evaluation.keyframe_offline import offline_metrics, training_files
+from aloha_gpa.evaluation.keyframe.offline import offline_metrics, training_files
+from aloha_gpa.evaluation.keyframe.rollout import evaluate_keyframes, run_episode
 from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
+from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import load_run_config
 from common import (

@@ -23,9 +23,9 @@ import torch
 from torch import nn
 from torch.utils.data import default_collate
 
-from aloha_gpa.data.keyframe_dataset import KeyframeDataset, keyframe_files
-from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector, detector_config
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES, KeyframePolicy, is_gpa
+from aloha_gpa.data.keyframe.dataset import KeyframeDataset, keyframe_files
+from aloha_gpa.models.keyframe.grasp import KeyframeGraspDetector, detector_config
+from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES, KeyframePolicy, is_gpa
 from aloha_gpa.training.config import TrainConfig, make_keyframe_train_config
 from aloha_gpa.training.trainer import make_optimizer
 from common import machine, today, write_result

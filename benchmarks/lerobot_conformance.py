@@ -46,10 +46,10 @@ try:
 except ImportError as error:
     sys.exit(f"error: lerobot is not importable ({error}); run bash benchmarks/lerobot_venv.sh first")
 
-from aloha_gpa.data.episode import Episode, read_episode, summarize_episode
-from aloha_gpa.data.generate import GenerateConfig, generate
-from aloha_gpa.data.lerobot_export import export_lerobot
-from aloha_gpa.data.recordings import episode_files
+from aloha_gpa.data.chunk.episode import Episode, read_episode, summarize_episode
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate
+from aloha_gpa.data.chunk.recordings import episode_files
+from aloha_gpa.data.lerobot.export import export_lerobot
 from aloha_gpa.envs import EnvConfig
 from aloha_gpa.envs.registration import GYM_IDS
 from common import machine, write_result

@@ -21,14 +21,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-from aloha_gpa.data.generate import GenerateConfig, generate
-from aloha_gpa.data.recordings import MANIFEST, episode_files
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate
+from aloha_gpa.data.chunk.recordings import episode_files
+from aloha_gpa.data.folders import MANIFEST
 from aloha_gpa.envs import EnvConfig
 from common import machine, run_main, write_result
 
 EXPORT_PROCESS = """
 import json, resource, sys, time
-from aloha_gpa.data.lerobot_export import export_lerobot
+from aloha_gpa.data.lerobot.export import export_lerobot
 start = time.perf_counter()
 export_lerobot(sys.argv[1], sys.argv[2], show_progress=False)
 seconds = time.perf_counter() - start

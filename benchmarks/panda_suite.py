@@ -30,14 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from aloha_gpa import envs
-from aloha_gpa.data.keyframe_generate import KeyframeGenerateConfig, generate_keyframes
-from aloha_gpa.data.keyframes import discover_keyframes
+from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_keyframes
+from aloha_gpa.data.keyframe.heuristic import discover_keyframes
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.envs.panda.keyframe_env import KeyframeEnv
 from aloha_gpa.envs.panda.scripted import run_script
-from aloha_gpa.evaluation.keyframe_ceiling import ScriptTimeline, ceiling_replay
-from aloha_gpa.evaluation.keyframe_oracle import keyframe_oracle
-from aloha_gpa.models.discrete.policy import keyframe_config
+from aloha_gpa.evaluation.keyframe.ceiling import ScriptTimeline, ceiling_replay
+from aloha_gpa.evaluation.keyframe.oracle import keyframe_oracle
+from aloha_gpa.models.keyframe.policy import keyframe_config
 from aloha_gpa.training.config import preset_keyframe_model
 from common import RESULTS_DIR, earlier_results, machine, merge_rows, today, write_result
 

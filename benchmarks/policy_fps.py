@@ -32,18 +32,16 @@ import time
 
 import torch
 
-from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
-from aloha_gpa.evaluation.speed import (
-    Latency,
+from aloha_gpa.evaluation.chunk.speed import (
     SpeedSetting,
     benchmark_policy,
     chunk_flops,
     compiled_rows,
     fps_rows,
-    interleaved_latencies,
-    matmul_peak,
     random_observation,
 )
+from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
+from aloha_gpa.evaluation.timing import Latency, interleaved_latencies, matmul_peak
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.ram import RAMEncoder

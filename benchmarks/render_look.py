@@ -23,7 +23,7 @@ os.environ.setdefault("LP_NUM_THREADS", "0")  # a recording worker's share of 2 
 import numpy as np
 
 from aloha_gpa import envs
-from aloha_gpa.data.generate import rollout_scripted
+from aloha_gpa.data.chunk.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from common import RESULTS_DIR, machine, write_result
 

@@ -13,7 +13,7 @@ import argparse
 import time
 
 from aloha_gpa import envs
-from aloha_gpa.data.generate import rollout_scripted
+from aloha_gpa.data.chunk.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig
 from common import machine, write_result
 

@@ -15,7 +15,7 @@ KEYFRAME_TASKS = ("meat_off_grill", "push_buttons")
 @pytest.fixture(scope="session")
 def keyframe_tasks(tmp_path_factory):
     """A parent folder with two task folders of two small episodes each (front and wrist, 64 px)."""
-    from aloha_gpa.data.keyframe_generate import KeyframeGenerateConfig, generate_keyframes
+    from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_keyframes
     from aloha_gpa.envs import EnvConfig, RenderConfig
 
     parent = tmp_path_factory.mktemp("keyframe_tasks")

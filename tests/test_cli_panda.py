@@ -12,7 +12,7 @@ import h5py
 import pytest
 
 from aloha_gpa.cli import main
-from aloha_gpa.data.keyframe_episode import read_keyframe_episode
+from aloha_gpa.data.keyframe.episode import read_keyframe_episode
 
 RERUN = Path(sys.executable).with_name("rerun")
 
@@ -103,7 +103,7 @@ def test_generate_zero_episodes_is_an_error(tmp_path, capsys, monkeypatch):
     def must_not_record(config, **_):
         raise AssertionError(f"recording started with episodes={config.episodes}")
 
-    monkeypatch.setattr("aloha_gpa.data.keyframe_generate.generate_keyframes", must_not_record)
+    monkeypatch.setattr("aloha_gpa.data.keyframe.generate.generate_keyframes", must_not_record)
     status, _, err = run(generate_args(tmp_path / "out", "--episodes", "0"), capsys)
     assert "episodes" in error_message(status, err)
 

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from aloha_gpa import demo
-from aloha_gpa.data import schema
+from aloha_gpa.data import folders
 
 
 @pytest.mark.slow
@@ -19,8 +19,8 @@ def test_quick_demo_runs_the_whole_loop(tmp_path, capsys):
         assert info["config"]["env"]["task"] == "transfer_cube"  # EvalConfig.to_dict nests the EnvConfig
         assert (tmp_path / "runs" / policy / "checkpoints" / "last" / "model.safetensors").is_file()
     assert (tmp_path / "gpa_ram_rollouts.rrd").stat().st_size > 0
-    recorded = sorted(p.name for p in (tmp_path / "transfer_cube_50hz").glob(schema.EPISODE_GLOB))
-    assert recorded == sorted(schema.episode_filename(i) for i in range(3))
+    recorded = sorted(p.name for p in (tmp_path / "transfer_cube_50hz").glob(folders.EPISODE_GLOB))
+    assert recorded == sorted(folders.episode_filename(i) for i in range(3))
 
 
 @pytest.mark.slow

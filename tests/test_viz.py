@@ -10,7 +10,7 @@ from PIL import Image
 from rerun.chunk import RrdReader
 
 from aloha_gpa import cli
-from aloha_gpa.data import Episode, EpisodeInfo, schema, write_episode
+from aloha_gpa.data import Episode, EpisodeInfo, folders, write_episode
 from aloha_gpa.envs.aloha.constants import JOINT_NAMES
 from aloha_gpa.viz import RolloutLogger, log_episode, save_episode_recording
 
@@ -172,7 +172,7 @@ def test_log_episode(tmp_path):
 
 
 def test_view_save(tmp_path, capsys):
-    episode_path = write_episode(tmp_path / schema.episode_filename(3), tiny_episode())
+    episode_path = write_episode(tmp_path / folders.episode_filename(3), tiny_episode())
     assert episode_path.name == "episode_3.hdf5"  # ACT's file names
     out = tmp_path / "episode.rrd"
     assert cli.main(["view", str(episode_path), "--save", str(out)]) == 0
@@ -185,7 +185,7 @@ def test_view_save(tmp_path, capsys):
 
 @pytest.mark.parametrize("make", ["missing", "not hdf5"])
 def test_view_bad_input(tmp_path, capsys, make):
-    path = tmp_path / schema.episode_filename(0)
+    path = tmp_path / folders.episode_filename(0)
     if make == "not hdf5":
         path.write_text("not an episode")
     assert cli.main(["view", str(path), "--save", str(tmp_path / "out.rrd")]) == 1

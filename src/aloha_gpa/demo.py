@@ -27,7 +27,7 @@ from PIL import Image
 from aloha_gpa import batch as keys
 from aloha_gpa import envs
 from aloha_gpa.cli import main as cli
-from aloha_gpa.data import schema
+from aloha_gpa.data import folders
 from aloha_gpa.envs.aloha.motion import MocapDriver
 
 LEARNING = {
@@ -120,7 +120,7 @@ def quick_tour(args: argparse.Namespace, out: Path) -> list[str]:
         f"  training runs           {runs}/{{act,gpa_ram}} (checkpoints/, metrics.jsonl, loss_curve.png)",
         f"  evaluations             {evals}/{{act,gpa_ram}}/eval_info.json",
         f"  rerun recording         {recording} (open with: rerun {recording})",
-        f"  a demo in the viewer:   aloha-gpa view {data / schema.episode_filename(0)}",
+        f"  a demo in the viewer:   aloha-gpa view {data / folders.episode_filename(0)}",
     ]
 
 
@@ -145,7 +145,7 @@ def learning_demo(args: argparse.Namespace, out: Path) -> list[str]:
         f"  demonstrations          {data}/episode_*.hdf5 (+ manifest.json)",
         f"  training run            {run_folder} (checkpoints/, metrics.jsonl, loss_curve.png)",
         f"  evaluation              {evals}/eval_info.json",
-        f"  a demo in the viewer:   aloha-gpa view {data / schema.episode_filename(0)}",
+        f"  a demo in the viewer:   aloha-gpa view {data / folders.episode_filename(0)}",
     ]
 
 

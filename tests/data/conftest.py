@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from aloha_gpa.data import Episode, EpisodeInfo, schema, write_episode
-from aloha_gpa.data.generate import GenerateConfig, generate
+from aloha_gpa.data import Episode, EpisodeInfo, folders, write_episode
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate
 from aloha_gpa.envs import EnvConfig, RenderConfig
 
 SMALL = (24, 32)
@@ -50,7 +50,7 @@ def synthetic_episode(length: int = 12, cameras=("top", "angle"), size=SMALL, se
 
 @pytest.fixture
 def episode_file(tmp_path):
-    path = tmp_path / schema.episode_filename(0)
+    path = tmp_path / folders.episode_filename(0)
     write_episode(path, synthetic_episode())
     return path
 

@@ -23,12 +23,12 @@ from aloha_gpa.data import (
     DemoDataset,
     EpisodeFormatError,
     episode_files,
+    folders,
     normalization_stats,
     read_episode,
-    schema,
     write_episode,
 )
-from aloha_gpa.data.stats import MIN_STD
+from aloha_gpa.data.chunk.stats import MIN_STD
 
 from .conftest import synthetic_episode
 
@@ -132,7 +132,7 @@ def test_acts_loader_reads_a_generated_folder(recorded):
 def test_acts_loader_reads_written_episode_files(tmp_path):
     written = [synthetic_episode(length=12, seed=index) for index in range(3)]
     for index, episode in enumerate(written):
-        write_episode(tmp_path / schema.episode_filename(index), episode)
+        write_episode(tmp_path / folders.episode_filename(index), episode)
     _, episodes = check_act_reads_folder(tmp_path, 3, ("top", "angle"), start_steps=(0, 5, 11))
     for episode, original in zip(episodes, written, strict=True):
         np.testing.assert_array_equal(episode.action, original.action)
@@ -144,7 +144,7 @@ def write_folder(folder, names):
     """One synthetic episode per name, its seed the index in the name."""
     folder.mkdir()
     for name in names:
-        index = schema.episode_index(name)
+        index = folders.episode_index(name)
         write_episode(folder / name, synthetic_episode(length=6, cameras=("top",), size=(4, 4), seed=index))
 
 
@@ -152,12 +152,12 @@ def write_folder(folder, names):
 def test_episode_files_come_in_index_order(tmp_path, padded):
     """Old zero-padded names still read; either naming lists episode_2 before episode_10."""
     indices = list(range(12))
-    names = [f"episode_{i:03d}.hdf5" if padded else schema.episode_filename(i) for i in indices]
+    names = [f"episode_{i:03d}.hdf5" if padded else folders.episode_filename(i) for i in indices]
     folder = tmp_path / "episodes"
     write_folder(folder, reversed(names))
     files = episode_files(folder)
     assert [path.name for path in files] == names
-    assert [schema.episode_index(path) for path in files] == indices
+    assert [folders.episode_index(path) for path in files] == indices
     assert [read_episode(path, cameras=()).info.seed for path in files] == indices
     assert files.index(folder / names[2]) < files.index(folder / names[10])
     if padded:  # ACT itself only finds its own names

@@ -12,13 +12,13 @@ from aloha_gpa.data import (
     GraspDataset,
     GripperKinematics,
     episode_files,
+    folders,
     normalization_stats,
     read_episode,
-    schema,
     split_episodes,
     write_episode,
 )
-from aloha_gpa.data.stats import MIN_STD
+from aloha_gpa.data.chunk.stats import MIN_STD
 from aloha_gpa.models import Normalizer
 
 from .conftest import synthetic_episode
@@ -77,7 +77,7 @@ def test_missing_camera_is_reported(recorded):
 
 
 def test_split_is_seeded_disjoint_and_complete(tmp_path):
-    paths = [tmp_path / schema.episode_filename(i) for i in range(10)]
+    paths = [tmp_path / folders.episode_filename(i) for i in range(10)]
     train, val = split_episodes(paths, val_fraction=0.2, seed=3)
     assert (train, val) == split_episodes(list(reversed(paths)), val_fraction=0.2, seed=3)
     assert len(val) == 2 and not set(train) & set(val) and sorted(train + val) == sorted(paths)
@@ -90,7 +90,7 @@ def test_normalizer_statistics_and_round_trip(tmp_path):
     for seed in range(3):
         episode = synthetic_episode(seed=seed)
         episode.qpos[:, 3] = 0.25  # a constant joint: its std is clipped, not zero
-        paths.append(write_episode(tmp_path / schema.episode_filename(seed), episode))
+        paths.append(write_episode(tmp_path / folders.episode_filename(seed), episode))
     normalizer = Normalizer.from_stats(normalization_stats(paths))
     qpos = np.concatenate([read_episode(p, cameras=()).qpos for p in paths])
     np.testing.assert_allclose(normalizer.qpos_mean.numpy(), qpos.mean(0), rtol=1e-5, atol=1e-6)
@@ -123,13 +123,13 @@ def test_grasp_labels(recorded):
 
 def test_split_keeps_index_order_with_acts_names():
     """ACT's unpadded names (episode_10 sorts before episode_3 as text) split like padded ones."""
-    new = [Path("/d") / schema.episode_filename(i) for i in range(12)]
+    new = [Path("/d") / folders.episode_filename(i) for i in range(12)]
     old = [Path("/d") / f"episode_{i:03d}.hdf5" for i in range(12)]
     for split_new, split_old in zip(
         split_episodes(new, val_fraction=0.2, seed=0),
         split_episodes(old, val_fraction=0.2, seed=0),
         strict=True,
     ):
-        indices = [schema.episode_index(p) for p in split_new]
-        assert indices == [schema.episode_index(p) for p in split_old]
+        indices = [folders.episode_index(p) for p in split_new]
+        assert indices == [folders.episode_index(p) for p in split_old]
         assert indices == sorted(indices)

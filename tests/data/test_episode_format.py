@@ -7,12 +7,13 @@ import h5py
 import numpy as np
 import pytest
 
-from aloha_gpa.data import EpisodeFormatError, read_episode, schema, summarize_episode, write_episode
+from aloha_gpa.data import EpisodeFormatError, folders, read_episode, summarize_episode, write_episode
+from aloha_gpa.data.chunk import schema
 
 from .conftest import assert_same_episode, synthetic_episode
 
 
-@pytest.mark.parametrize("compression", schema.COMPRESSIONS)
+@pytest.mark.parametrize("compression", folders.COMPRESSIONS)
 def test_round_trip_is_bit_exact(tmp_path, compression):
     episode = synthetic_episode()
     path = write_episode(tmp_path / "e.hdf5", episode, compression=compression)
@@ -48,7 +49,7 @@ def test_max_stage_is_stored_under_the_historical_max_reward_attribute(episode_f
 def test_write_is_atomic_and_leaves_nothing_on_failure(tmp_path):
     episode = synthetic_episode()
     episode.images["top"] = np.zeros((12, 24, 32, 4), np.uint8)  # accepted by h5py ...
-    path = tmp_path / schema.episode_filename(0)
+    path = tmp_path / folders.episode_filename(0)
     episode.qvel = object()  # ... but this is not an array: writing fails midway
     with pytest.raises(TypeError):
         write_episode(path, episode)
@@ -171,7 +172,7 @@ def test_cli_inspect_reports_and_fails_cleanly(tmp_path, episode_file):
 
 
 def test_streamed_episode_equals_the_whole_one_and_an_error_leaves_no_file(tmp_path):
-    from aloha_gpa.data.episode import EpisodeWriter
+    from aloha_gpa.data.chunk.episode import EpisodeWriter
 
     episode = synthetic_episode()
     whole = read_episode(write_episode(tmp_path / "whole.hdf5", episode))

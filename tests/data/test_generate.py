@@ -10,8 +10,9 @@ import time
 import numpy as np
 import pytest
 
-from aloha_gpa.data import read_episode, read_recording, schema, summarize_episode
-from aloha_gpa.data.generate import GenerateConfig, _renderer_threads, generate, rollout_scripted
+from aloha_gpa.data import folders, read_episode, read_recording, summarize_episode
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate, rollout_scripted
+from aloha_gpa.data.workers import _renderer_threads
 from aloha_gpa.envs import EnvConfig
 
 from .conftest import SMALL, assert_same_episode, small_config
@@ -29,7 +30,7 @@ def test_recording_writes_episodes_and_manifest(recorded):
     out, manifest = recorded
     names = sorted(p.name for p in out.iterdir())
     assert names == ["episode_0.hdf5", "episode_1.hdf5", "manifest.json"]  # ACT's file names
-    assert names[:2] == [schema.episode_filename(i) for i in range(2)]
+    assert names[:2] == [folders.episode_filename(i) for i in range(2)]
     episode = read_episode(out / "episode_1.hdf5")
     assert len(episode) == 400 and list(episode.images) == ["top", "left_wrist"]
     assert episode.images["top"].shape == (400, *SMALL, 3)

@@ -8,10 +8,10 @@ import pytest
 
 from aloha_gpa import envs
 from aloha_gpa.data import GripperKinematics, grasp_events
-from aloha_gpa.data.generate import rollout_scripted
-from aloha_gpa.data.grasps import CLOSE_THRESHOLD
-from aloha_gpa.data.scripted import POLICIES
+from aloha_gpa.data.chunk.generate import rollout_scripted
+from aloha_gpa.data.chunk.grasps import CLOSE_THRESHOLD
 from aloha_gpa.envs import EnvConfig
+from aloha_gpa.envs.aloha.scripted import POLICIES
 from aloha_gpa.geometry import rotation_6d
 
 

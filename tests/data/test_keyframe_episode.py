@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from aloha_gpa.data import EpisodeFormatError
-from aloha_gpa.data.keyframe_episode import (
+from aloha_gpa.data.keyframe.episode import (
     FORMAT,
     is_keyframe_file,
     read_keyframe_episode,
     write_keyframe_episode,
 )
-from aloha_gpa.data.keyframe_generate import KeyframeGenerateConfig, generate_keyframes
-from aloha_gpa.data.keyframes import discover_keyframes
+from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_keyframes
+from aloha_gpa.data.keyframe.heuristic import discover_keyframes
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.envs.panda.cameras import depth_to_points
 from aloha_gpa.envs.panda.constants import SCENE_BOUNDS

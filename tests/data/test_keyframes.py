@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from aloha_gpa.data.keyframes import discover_keyframes
+from aloha_gpa.data.keyframe.heuristic import discover_keyframes
 
 OPEN, CLOSED = 1.0, 0.0
 JOINTS = 6

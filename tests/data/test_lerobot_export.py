@@ -16,9 +16,9 @@ import pytest
 import rerun as rr
 
 from aloha_gpa.cli import main
-from aloha_gpa.data import lerobot_export as export
 from aloha_gpa.data import read_episode
-from aloha_gpa.data.keyframe_episode import FORMAT
+from aloha_gpa.data.keyframe.episode import FORMAT
+from aloha_gpa.data.lerobot import export as export
 from aloha_gpa.envs.aloha.constants import JOINT_NAMES
 
 RERUN = Path(sys.executable).parent / "rerun"

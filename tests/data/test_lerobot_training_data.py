@@ -9,7 +9,7 @@ import pytest
 
 from aloha_gpa.cli import main
 from aloha_gpa.data import read_recording
-from aloha_gpa.data.lerobot_export import export_lerobot
+from aloha_gpa.data.lerobot.export import export_lerobot
 from aloha_gpa.training.config import make_train_config
 from aloha_gpa.training.families import CHUNK
 
@@ -93,7 +93,7 @@ def test_refused_folders_give_one_line_errors(exported, tmp_path, capsys):
 
 
 def test_unknown_task_sentence(tmp_path):
-    from aloha_gpa.data.lerobot_dataset import task_of
+    from aloha_gpa.data.lerobot.dataset import task_of
 
     assert task_of("Insert the peg into the socket.", tmp_path) == "insertion"
     sentence = "Pick up the cube with the right arm and transfer it to the left arm."

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from aloha_gpa import envs
-from aloha_gpa.data.generate import rollout_scripted
-from aloha_gpa.data.scripted import POLICIES
+from aloha_gpa.data.chunk.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig
+from aloha_gpa.envs.aloha.scripted import POLICIES
 
 
 def first_observation(task, hz=50, seed=0):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from aloha_gpa.data.generate import rollout_scripted
+from aloha_gpa.data.chunk.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.evaluation import EvalConfig, ScriptedOracle, evaluate
 from aloha_gpa.models import ACTConfig, Normalizer, PolicyConfig, build_policy

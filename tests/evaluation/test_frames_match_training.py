@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from aloha_gpa.data import DemoDataset, episode_files, read_episode, read_recording
-from aloha_gpa.data.generate import GenerateConfig, generate
+from aloha_gpa.data.chunk.generate import GenerateConfig, generate
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.evaluation import EvalConfig, make_vector_env
-from aloha_gpa.evaluation.rollout import policy_observation
+from aloha_gpa.evaluation.chunk.rollout import policy_observation
 
 RECORDED = (60, 80)
 POLICY_INPUT = (32, 40)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from aloha_gpa.data.keyframe_dataset import input_steps, keyframe_files
-from aloha_gpa.data.keyframe_episode import read_keyframe_episode
-from aloha_gpa.evaluation.keyframe_ceiling import (
+from aloha_gpa.data.keyframe.dataset import input_steps, keyframe_files
+from aloha_gpa.data.keyframe.episode import read_keyframe_episode
+from aloha_gpa.evaluation.keyframe.ceiling import (
     ScriptTimeline,
     ceiling_actions,
     ceiling_replay,
@@ -13,7 +13,7 @@ from aloha_gpa.evaluation.keyframe_ceiling import (
     optimal_bins,
     optimal_position,
 )
-from aloha_gpa.models.discrete.policy import keyframe_config
+from aloha_gpa.models.keyframe.policy import keyframe_config
 from aloha_gpa.training.config import preset_keyframe_model
 
 CPU = keyframe_config("rvt2", **preset_keyframe_model("cpu"))

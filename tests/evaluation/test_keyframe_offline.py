@@ -5,12 +5,12 @@ from types import SimpleNamespace
 import pytest
 import torch
 
-from aloha_gpa.data.keyframe_dataset import input_steps, keyframe_files
-from aloha_gpa.data.keyframe_episode import read_keyframe_episode
-from aloha_gpa.evaluation.keyframe_offline import offline_metrics, offline_metrics_per_task, zoom_reach_m
-from aloha_gpa.models.discrete.policy import keyframe_config
+from aloha_gpa.data.keyframe.dataset import input_steps, keyframe_files
+from aloha_gpa.data.keyframe.episode import read_keyframe_episode
+from aloha_gpa.evaluation.keyframe.offline import offline_metrics, offline_metrics_per_task, zoom_reach_m
+from aloha_gpa.models.keyframe.policy import keyframe_config
 from aloha_gpa.rotation_bins import quaternion_to_bins
-from models.discrete.conftest import TINY  # tests/ is on sys.path (rootdir conftest)
+from models.keyframe.conftest import TINY  # tests/ is on sys.path (rootdir conftest)
 
 
 class Oracle:

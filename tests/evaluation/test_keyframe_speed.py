@@ -2,8 +2,8 @@
 
 import torch
 
-from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
-from aloha_gpa.evaluation.speed import interleaved_latencies
+from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
+from aloha_gpa.evaluation.timing import interleaved_latencies
 
 torch.set_num_threads(1)
 

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from aloha_gpa.models.act import ACT, ACTConfig, act_loss
+from aloha_gpa.models.chunk.act import ACT, ACTConfig, act_loss
 
 torch.set_num_threads(1)
 

@@ -3,8 +3,9 @@
 import pytest
 import torch
 
-from aloha_gpa.models.act import ACT, act_loss
-from aloha_gpa.models.gpa import FrozenGraspTrunk, GraspAugmentation, GraspPoseDetector, PLoFusion, grasp_loss
+from aloha_gpa.models.chunk.act import ACT, act_loss
+from aloha_gpa.models.chunk.gpa import FrozenGraspTrunk, GraspAugmentation, GraspPoseDetector, grasp_loss
+from aloha_gpa.models.fusion import PLoFusion
 from aloha_gpa.models.ram import RAMEncoder
 
 from .test_act import batch, tiny_config

@@ -205,9 +205,13 @@ def test_the_graph_helpers_find_cycles_and_submodules(tmp_path):
 
 def test_the_package_import_graph_has_no_cycle():
     graph = import_graph()
-    assert {"aloha_gpa", "aloha_gpa.models.act", "aloha_gpa.envs.aloha.physics"} <= set(graph)
-    assert "aloha_gpa.data.schema" in graph["aloha_gpa.data.episode"]  # `from aloha_gpa.data import schema`
-    assert "aloha_gpa.data.dataset" in graph["aloha_gpa.data"]  # a package's __init__ and its submodules
+    assert {"aloha_gpa", "aloha_gpa.models.chunk.act", "aloha_gpa.envs.aloha.physics"} <= set(graph)
+    assert (
+        "aloha_gpa.data.chunk.schema" in graph["aloha_gpa.data.chunk.episode"]
+    )  # `from aloha_gpa.data.chunk import schema`
+    assert (
+        "aloha_gpa.data.chunk.dataset" in graph["aloha_gpa.data"]
+    )  # a package's __init__ and its submodules
     cycles = find_cycles(graph)
     assert cycles == [], "import cycles:\n" + "\n".join(describe(graph, cycle) for cycle in cycles)
 
@@ -241,3 +245,29 @@ def test_layers_import_downwards_only(layer):
     assert violations == [], f"{PACKAGE}.{layer} must not import from {LAYERS[layer]}:\n" + "\n".join(
         violations
     )
+
+
+FAMILY_ROOMS = {"chunk": ("keyframe", "envs.panda"), "keyframe": ("chunk", "envs.aloha")}
+"""Family -> what its rooms (``<layer>.<family>``) must not import: the other family's rooms and suite."""
+
+
+def family_of_module(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 and parts[2] in FAMILY_ROOMS else None
+
+
+@pytest.mark.parametrize("family", list(FAMILY_ROOMS))
+def test_a_familys_rooms_import_nothing_of_the_other_family(family):
+    graph = import_graph()
+    members = [module for module in graph if family_of_module(module) == family]
+    layers = {module.split(".")[1] for module in members}
+    assert {"data", "models", "training", "evaluation"} <= layers, f"{family} rooms found only in {layers}"
+    other, suite = FAMILY_ROOMS[family]
+    violations = [
+        f"{module} imports {target} (line {line})"
+        for module in members
+        for target, line in sorted(graph[module].items())
+        if family_of_module(target) == other or within(target, suite)
+    ]
+    message = f"the {family} rooms must not import the {other} family:\n"
+    assert violations == [], message + "\n".join(violations)

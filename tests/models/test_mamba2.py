@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from aloha_gpa.models import Normalizer
-from aloha_gpa.models.act import ACT, act_loss
-from aloha_gpa.models.factory import PolicyConfig, build_policy
+from aloha_gpa.models.chunk.act import ACT, act_loss
+from aloha_gpa.models.chunk.factory import PolicyConfig, build_policy
 from aloha_gpa.models.mamba import Mamba
 from aloha_gpa.models.mamba2 import Mamba2, _cuda_chunk_scan, ssd_chunked, ssd_reference
 from aloha_gpa.models.ram import RAMEncoder

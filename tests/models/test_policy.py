@@ -4,10 +4,10 @@ import pytest
 import torch
 
 from aloha_gpa.models import Normalizer
-from aloha_gpa.models.ensembling import TemporalEnsembler
-from aloha_gpa.models.factory import POLICY_NAMES, PolicyConfig, build_policy
-from aloha_gpa.models.gpa import GraspPoseDetector
-from aloha_gpa.models.policy import InferenceConfig
+from aloha_gpa.models.chunk.ensembling import TemporalEnsembler
+from aloha_gpa.models.chunk.factory import POLICY_NAMES, PolicyConfig, build_policy
+from aloha_gpa.models.chunk.gpa import GraspPoseDetector
+from aloha_gpa.models.chunk.policy import InferenceConfig
 
 from .test_act import batch, tiny_config
 

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from aloha_gpa.models.act import ACT, act_loss
+from aloha_gpa.models.chunk.act import ACT, act_loss
 from aloha_gpa.models.ram import RAMEncoder
 
 from .test_act import batch, tiny_config

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from aloha_gpa.data import schema, write_episode
+from aloha_gpa.data import folders, write_episode
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from data.conftest import synthetic_episode  # tests/ is on sys.path (rootdir conftest)
 
@@ -16,7 +16,7 @@ ENV = EnvConfig("transfer_cube", cameras=("top",), image_size=SIZE, render=Rende
 """The environment the synthetic episodes claim to be recorded in (manifest's ``env``)."""
 
 
-def write_episodes(folder, filename=schema.episode_filename):
+def write_episodes(folder, filename=folders.episode_filename):
     """The three synthetic episodes, named ``filename(index)``."""
     for index in range(3):
         write_episode(

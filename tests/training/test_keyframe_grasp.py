@@ -79,9 +79,9 @@ def test_refusals_are_one_line(
 
 
 def test_an_interrupted_pretraining_resumes_exactly(keyframe_tasks, tmp_path, monkeypatch):
-    from aloha_gpa.models.discrete.grasp import KeyframeGraspDetector
+    from aloha_gpa.models.keyframe.grasp import KeyframeGraspDetector
     from aloha_gpa.training.checkpoint import read_tensors
-    from aloha_gpa.training.keyframe_grasp import make_keyframe_grasp_config, pretrain_keyframe_grasp
+    from aloha_gpa.training.keyframe.grasp import make_keyframe_grasp_config, pretrain_keyframe_grasp
 
     def config(out):
         return make_keyframe_grasp_config([keyframe_tasks], out, preset="smoke")

@@ -175,7 +175,7 @@ def test_sigterm_stops_after_a_step_with_the_checkpoint_saved(keyframe_tasks, tm
 
 
 def test_an_interrupted_evaluation_resumes_from_its_journal(trained_run, tmp_path):
-    from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes
+    from aloha_gpa.evaluation.keyframe.rollout import evaluate_keyframes
 
     run, _ = trained_run
     policy, info = load_policy(run)

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from aloha_gpa.cli.argtypes import HelpFormatter, image_size, size_text
-from aloha_gpa.data import schema
+from aloha_gpa.data import folders
 from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig, suite_of
 from aloha_gpa.envs.config import DEFAULT_SHADOW_SIZE
 
@@ -75,7 +75,9 @@ def _add_generate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--workers", type=int, default=1, help="recording processes")
     parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--keep-failures", action="store_true", help="write failed episodes too")
-    parser.add_argument("--compression", choices=schema.COMPRESSIONS, default="lzf", help="image compression")
+    parser.add_argument(
+        "--compression", choices=folders.COMPRESSIONS, default="lzf", help="image compression"
+    )
     parser.add_argument("--fast-render", action="store_true", help="no shadows, no multisampling")
     parser.add_argument(
         "--shadow-size",
@@ -108,7 +110,7 @@ def _environment(args: argparse.Namespace) -> EnvConfig:
 
 
 def _run_generate(args: argparse.Namespace) -> None:
-    from aloha_gpa.data.generate import GenerateConfig, generate
+    from aloha_gpa.data.chunk.generate import GenerateConfig, generate
 
     try:
         env = _environment(args)
@@ -132,7 +134,7 @@ def _run_generate(args: argparse.Namespace) -> None:
     manifest = generate(config)
     seeds = [e["seed"] for e in manifest["episodes"]]
     successes = sum(e["success"] for e in manifest["episodes"])
-    size_mb = sum(p.stat().st_size for p in config.out.glob(schema.EPISODE_GLOB)) / 1e6
+    size_mb = sum(p.stat().st_size for p in config.out.glob(folders.EPISODE_GLOB)) / 1e6
     print(f"wrote {len(seeds)} episodes to {config.out} ({successes} successful, {size_mb:.0f} MB)")
     print(f"seeds used: {seeds[0]}..{seeds[-1]}; failed seeds skipped: {manifest['failed_seeds'] or 'none'}")
     print(
@@ -142,7 +144,7 @@ def _run_generate(args: argparse.Namespace) -> None:
 
 
 def _generate_keyframes(args: argparse.Namespace, env: EnvConfig, episodes: int, out: Path) -> None:
-    from aloha_gpa.data.keyframe_generate import KeyframeGenerateConfig, generate_keyframes
+    from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_keyframes
 
     ignored = [
         flag for flag, value in (("--keep-failures", args.keep_failures), ("--noise", args.noise)) if value
@@ -170,7 +172,7 @@ def _generate_keyframes(args: argparse.Namespace, env: EnvConfig, episodes: int,
     except ValueError as error:
         raise SystemExit(f"aloha-gpa generate: {error}") from None
     manifest = generate_keyframes(config)
-    size_mb = sum(p.stat().st_size for p in out.glob(schema.EPISODE_GLOB)) / 1e6
+    size_mb = sum(p.stat().st_size for p in out.glob(folders.EPISODE_GLOB)) / 1e6
     keyframes = [e["keyframes"] for e in manifest["episodes"]]
     print(
         f"wrote {len(keyframes)} episodes to {out} ({size_mb:.0f} MB), variations {list(config.variations)}"
@@ -184,7 +186,7 @@ def _generate_keyframes(args: argparse.Namespace, env: EnvConfig, episodes: int,
 
 def _run_inspect(args: argparse.Namespace) -> None:
     from aloha_gpa.data import episode_files, summarize_episode
-    from aloha_gpa.data.keyframe_episode import is_keyframe_file
+    from aloha_gpa.data.keyframe.episode import is_keyframe_file
 
     files = []
     for path in args.paths:
@@ -218,7 +220,7 @@ def _run_inspect(args: argparse.Namespace) -> None:
 
 def _inspect_keyframe_files(files: list[Path]) -> None:
     from aloha_gpa.data import EpisodeFormatError
-    from aloha_gpa.data.keyframe_episode import read_keyframe_episode
+    from aloha_gpa.data.keyframe.episode import read_keyframe_episode
 
     print(
         f"{'file':<20} {'task':<28} {'var':>4} {'seed':>6} {'frames':>6} {'images':>6} "
@@ -240,7 +242,7 @@ def _inspect_keyframe_files(files: list[Path]) -> None:
 
 
 def _run_export_lerobot(args: argparse.Namespace) -> None:
-    from aloha_gpa.data.lerobot_export import export_lerobot
+    from aloha_gpa.data.lerobot.export import export_lerobot
 
     summary = export_lerobot(args.data, args.out)
     print(

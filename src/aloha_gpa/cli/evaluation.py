@@ -142,7 +142,7 @@ def _trained(args: argparse.Namespace, settings: dict[str, Any]) -> tuple[Any, A
 
 
 def _keyframe_oracle(args: argparse.Namespace) -> None:
-    from aloha_gpa.evaluation.keyframe_oracle import keyframe_oracle
+    from aloha_gpa.evaluation.keyframe.oracle import keyframe_oracle
 
     flags = {"--hz": args.hz, "--envs": args.num_envs != 1, "--rerun": args.rerun, "--video": args.video}
     ignored = [flag for flag, value in flags.items() if value]
@@ -170,7 +170,7 @@ def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
     import torch
 
     from aloha_gpa.evaluation.journal import JOURNAL_FILE
-    from aloha_gpa.evaluation.keyframe_eval import evaluate_keyframes
+    from aloha_gpa.evaluation.keyframe.rollout import evaluate_keyframes
 
     flags = {"--task": args.task, "--hz": args.hz, "--envs": args.num_envs != 1, "--video": args.video}
     flags["--fast-render"] = args.fast_render
@@ -184,7 +184,7 @@ def _keyframe_policy(args: argparse.Namespace, policy, info: dict) -> None:
     if args.rerun is None:
         result = evaluate_keyframes(policy, info, journal=out / JOURNAL_FILE, **settings)
     else:
-        from aloha_gpa.viz_keyframes import KeyframeRolloutLogger
+        from aloha_gpa.viz.keyframe import KeyframeRolloutLogger
 
         # A recording holds every episode, so an evaluation with --rerun starts afresh.
         with KeyframeRolloutLogger(args.rerun, policy) as logger:

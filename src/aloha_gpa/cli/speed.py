@@ -6,7 +6,7 @@ import argparse
 
 from aloha_gpa.cli.argtypes import HelpFormatter, image_size, size_text
 from aloha_gpa.models import POLICY_NAMES
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
+from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.models.ram import MIXERS
 
 PAPER_IMAGE_SIZE = (480, 640)
@@ -59,7 +59,8 @@ def _run_fps(args: argparse.Namespace) -> None:
     import torch
 
     from aloha_gpa.envs.aloha.constants import ACTION_SIZES, STATE_SIZE
-    from aloha_gpa.evaluation.speed import SpeedSetting, compiled_rows, fps_rows, matmul_peak
+    from aloha_gpa.evaluation.chunk.speed import SpeedSetting, compiled_rows, fps_rows
+    from aloha_gpa.evaluation.timing import matmul_peak
     from aloha_gpa.precision import native_bf16
     from aloha_gpa.training.config import preset_model
 
@@ -83,7 +84,7 @@ def _run_fps(args: argparse.Namespace) -> None:
     if keyframe and args.compile:
         raise ValueError(f"--compile: applies to the chunked-action policies, not {keyframe}")
     if keyframe:
-        from aloha_gpa.evaluation.keyframe_speed import keyframe_fps_rows
+        from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
 
         print("keyframe policies: one prediction (both renders, stages and decodes), the preset's points")
         keyframe_fps_rows(

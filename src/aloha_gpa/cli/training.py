@@ -7,8 +7,8 @@ from pathlib import Path
 
 from aloha_gpa.cli.argtypes import HelpFormatter, image_size
 from aloha_gpa.envs import SUITES
-from aloha_gpa.models.discrete.language import LANGUAGE_ENCODERS
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES
+from aloha_gpa.models.keyframe.language import LANGUAGE_ENCODERS
+from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.models.ram import MIXERS
 from aloha_gpa.training.config import ALL_POLICY_NAMES, PRESETS, TrainConfig
 
@@ -146,7 +146,7 @@ def _print_detector(meta: dict, out: Path) -> None:
 
 
 def _is_keyframe_data(folders: list[Path]) -> bool:
-    from aloha_gpa.data.keyframe_dataset import keyframe_files
+    from aloha_gpa.data.keyframe.dataset import keyframe_files
 
     try:
         return bool(keyframe_files(folders))
@@ -176,7 +176,7 @@ def _print_keyframe_detector(meta: dict, out: Path) -> None:
 
 def _pretrain_keyframe_grasp(args: argparse.Namespace, out: Path, **schedule: int | None) -> Path:
     """Pretrain a keyframe detector on ``args.data`` / ``args.tasks`` with ``args.preset``."""
-    from aloha_gpa.training.keyframe_grasp import make_keyframe_grasp_config, pretrain_keyframe_grasp
+    from aloha_gpa.training.keyframe.grasp import make_keyframe_grasp_config, pretrain_keyframe_grasp
 
     tasks = None if args.tasks == ["all"] else args.tasks
     config = make_keyframe_grasp_config(

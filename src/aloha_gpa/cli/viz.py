@@ -26,11 +26,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 
 
 def _run_view(args: argparse.Namespace) -> None:
-    from aloha_gpa.data.keyframe_episode import is_keyframe_file
+    from aloha_gpa.data.keyframe.episode import is_keyframe_file
 
     if is_keyframe_file(args.episode):
-        from aloha_gpa.viz_keyframes import save_keyframe_recording as save_episode_recording
-        from aloha_gpa.viz_keyframes import view_keyframe_episode as view_episode
+        from aloha_gpa.viz.keyframe import save_keyframe_recording as save_episode_recording
+        from aloha_gpa.viz.keyframe import view_keyframe_episode as view_episode
     else:
         from aloha_gpa.viz import save_episode_recording, view_episode
 

@@ -1,18 +1,19 @@
 """Scripted demonstrations, the HDF5 episode format, data folders and the training datasets."""
 
-from aloha_gpa.data.dataset import DemoDataset, GraspDataset, split_episodes
-from aloha_gpa.data.episode import (
+from aloha_gpa.data.chunk.dataset import DemoDataset, GraspDataset
+from aloha_gpa.data.chunk.episode import (
     Episode,
-    EpisodeFormatError,
     EpisodeInfo,
     EpisodeSummary,
     read_episode,
     summarize_episode,
     write_episode,
 )
-from aloha_gpa.data.grasps import GripperKinematics, grasp_events
-from aloha_gpa.data.recordings import Recording, episode_files, read_recording
-from aloha_gpa.data.stats import normalization_stats
+from aloha_gpa.data.chunk.grasps import GripperKinematics, grasp_events
+from aloha_gpa.data.chunk.recordings import Recording, episode_files, read_recording
+from aloha_gpa.data.chunk.stats import normalization_stats
+from aloha_gpa.data.folders import split_episodes
+from aloha_gpa.data.hdf5 import EpisodeFormatError
 
 __all__ = [
     "DemoDataset",

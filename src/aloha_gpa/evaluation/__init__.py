@@ -7,10 +7,11 @@ scripted demonstrations as a policy to check the set-up; ``evaluation.speed`` me
 policies' inference latency (``aloha-gpa fps``).
 """
 
-from aloha_gpa.evaluation.config import EvalConfig
-from aloha_gpa.evaluation.oracle import ScriptedOracle
-from aloha_gpa.evaluation.results import INFO_FILE, EpisodeRecord, EvalResult
-from aloha_gpa.evaluation.rollout import EvalPolicy, StepLogger, evaluate, make_vector_env
+from aloha_gpa.evaluation.chunk.config import EvalConfig
+from aloha_gpa.evaluation.chunk.oracle import ScriptedOracle
+from aloha_gpa.evaluation.chunk.results import EpisodeRecord, EvalResult
+from aloha_gpa.evaluation.chunk.rollout import EvalPolicy, StepLogger, evaluate, make_vector_env
+from aloha_gpa.evaluation.results import INFO_FILE
 from aloha_gpa.evaluation.stats import difference_interval, ordering, wilson_interval
 
 __all__ = [

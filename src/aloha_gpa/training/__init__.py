@@ -1,6 +1,7 @@
 """Training: presets, the resumable (and DDP) trainer, grasp pretraining, checkpoints."""
 
 from aloha_gpa.training.checkpoint import CheckpointError
+from aloha_gpa.training.chunk.grasp import load_detector, pretrain_grasp
 from aloha_gpa.training.config import (
     PRESETS,
     GraspConfig,
@@ -9,7 +10,6 @@ from aloha_gpa.training.config import (
     make_keyframe_train_config,
     make_train_config,
 )
-from aloha_gpa.training.grasp import load_detector, pretrain_grasp
 from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import TrainSummary, load_run_config, train
 

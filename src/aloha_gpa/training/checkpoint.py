@@ -27,7 +27,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from aloha_gpa.data.recordings import Recording
+from aloha_gpa.data.chunk.recordings import Recording
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import TrainConfig

@@ -15,11 +15,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from aloha_gpa.data.keyframe_recording import read_keyframe_recording
-from aloha_gpa.data.recordings import read_recording
+from aloha_gpa.data.chunk.recordings import read_recording
+from aloha_gpa.data.keyframe.recording import read_keyframe_recording
 from aloha_gpa.models import POLICY_NAMES, ACTConfig, InferenceConfig, PolicyConfig
-from aloha_gpa.models.discrete.config import KeyframeConfig
-from aloha_gpa.models.discrete.policy import KEYFRAME_POLICY_NAMES, keyframe_config
+from aloha_gpa.models.keyframe.config import KeyframeConfig
+from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES, keyframe_config
 from aloha_gpa.precision import NATIVE, resolve_bf16
 
 PRESETS = ("paper", "cpu", "smoke")

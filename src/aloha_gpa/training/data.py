@@ -1,11 +1,23 @@
-"""The batch order of a training run, which a resumed (or distributed) run reproduces exactly."""
+"""Training data: a family's datasets, and the batch order a resumed (or distributed) run reproduces."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import torch
-from torch.utils.data import Sampler
+from torch.utils.data import Dataset, Sampler
+
+from aloha_gpa.models import Normalizer
+
+
+@dataclass
+class TrainingData:
+    """A family's datasets and what building its policy needs from them (the normaliser)."""
+
+    train: Dataset
+    val: Dataset
+    normalizer: Normalizer | None = None
 
 
 class StepBatchSampler(Sampler[list[int]]):

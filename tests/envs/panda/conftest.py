@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from aloha_gpa.data.keyframes import discover_keyframes
+from aloha_gpa.data.keyframe.heuristic import discover_keyframes
 from aloha_gpa.envs import load
 from aloha_gpa.envs.panda.motion import MotionController
 from aloha_gpa.envs.panda.scripted import ScriptResult, run_script

@@ -8,8 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from aloha_gpa import envs
-from aloha_gpa.data.keyframe_episode import read_keyframe_episode
-from aloha_gpa.data.keyframe_generate import KeyframeGenerateConfig, generate_keyframes
+from aloha_gpa.data.keyframe.episode import read_keyframe_episode
+from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_keyframes
 from aloha_gpa.envs import PANDA_GYM_IDS, EnvConfig, RenderConfig
 from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES, TASKS
 from aloha_gpa.envs.panda.keyframe_env import LOW_DIM_KEYS, KeyframeEnv

@@ -2,7 +2,7 @@
 
 A small driver that moves the mocap targets in straight lines with ACT's pick orientation, as
 ACT's scripted policies do; the demo and the tests use it to grasp and lift objects in the real
-simulator. (The full timed scripted policies live in ``aloha_gpa.data.scripted``.)
+simulator. (The full timed scripted policies live in ``aloha_gpa.envs.aloha.scripted``.)
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""Evaluating chunk policies in the ALOHA suite: rollouts, the scripted oracle, results, speed."""
