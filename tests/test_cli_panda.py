@@ -86,7 +86,7 @@ def test_generate_variation_out_of_range_is_a_one_line_error(tmp_path, capsys):
     out = tmp_path / "out"
     status, _, err = run(generate_args(out, "--episodes", "2", "--variations", "7"), capsys)
     message = error_message(status, err).strip()
-    assert message == "aloha-gpa generate: variations: expected values in [0, 2) for meat_off_grill, got [7]"
+    assert message == "aloha-gpa: error: variations: expected values in [0, 2) for meat_off_grill, got [7]"
     assert not out.exists()
 
 

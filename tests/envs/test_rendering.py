@@ -77,7 +77,9 @@ def test_a_render_config_saved_before_shadow_size_keeps_the_scene_map():
 
 def test_generate_rejects_a_bad_shadow_size_in_one_line(tmp_path, capsys):
     out = tmp_path / "out"
-    with pytest.raises(SystemExit) as exit_:
-        main(["generate", "--task", "transfer_cube", "--shadow-size", "0", "--out", str(out)])
-    assert str(exit_.value.code).startswith("aloha-gpa generate: shadow_size: expected None or an integer")
+    assert main(["generate", "--task", "transfer_cube", "--shadow-size", "0", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert (
+        err.startswith("aloha-gpa: error: shadow_size: expected None or an integer") and err.count("\n") == 1
+    )
     assert not out.exists()

@@ -43,7 +43,7 @@ def test_eval_resumes_from_the_journal_in_its_out_folder(tmp_path, capsys):
         (["--oracle"], "--oracle needs --task"),
         (
             ["--oracle", "--task", "insertion", "--compile"],
-            "--temporal-ensemble and --compile apply to --checkpoint only",
+            "--compile: applies to chunk policies only; --oracle replays the scripted demos of insertion",
         ),
         (["--checkpoint", "missing-run"], "missing-run: no such run or checkpoint folder"),
     ],

@@ -48,9 +48,9 @@ def test_fps_command_times_compiled_against_eager(capsys):
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("act ")]
     assert len(rows) == 2 and "eager" in rows[1] and "compiled" in rows[1] and "compiling took" in rows[1]
     assert cli(["fps", "--policies", "c2f_ram", "--compile"]) == 1
-    assert "--compile: applies to the chunked-action policies" in capsys.readouterr().err
+    assert "--compile: applies to chunk policies only; --policies c2f_ram has none" in capsys.readouterr().err
 
 
 def test_fps_command_rejects_unknown_policies(capsys):
     assert cli(["fps", "--policies", "bc"]) == 1
-    assert "--policies: unknown ['bc']" in capsys.readouterr().err
+    assert "--policies: unknown policy 'bc'" in capsys.readouterr().err

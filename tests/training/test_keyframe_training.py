@@ -78,9 +78,11 @@ def test_cli_train_and_eval_a_smoke_checkpoint(keyframe_tasks, tmp_path, capsys)
     [
         (["--tasks", "nonsense"], "--tasks: unknown Panda task(s) ['nonsense']"),
         (["--tasks", "close_jar"], "--tasks: ['close_jar'] not trained on; the checkpoint knows"),
-        (["--task", "insertion"], "--task: not for a keyframe policy (c2f_ram); use --tasks"),
-        (["--temporal-ensemble", "0.01"], "temporal_ensemble: 'c2f_ram' predicts keyframes"),
-        (["--compile"], "compile: applies to chunked-action policies; 'c2f_ram' predicts keyframes"),
+        (["--task", "insertion"], "--task: a keyframe policy is evaluated on --tasks"),
+        (["--temporal-ensemble", "0.01"], "--temporal-ensemble: applies to chunk policies only; "),
+        (["--compile"], "--compile: applies to chunk policies only; "),
+        (["--hz", "100"], "--hz: applies to ALOHA tasks only; "),
+        (["--envs", "2"], "--envs: applies to ALOHA tasks only; "),
     ],
 )
 def test_eval_errors_of_a_keyframe_checkpoint_are_one_line(trained_run, capsys, arguments, message):
@@ -97,15 +99,21 @@ def test_eval_of_an_aloha_checkpoint_rejects_tasks(data_folder, tmp_path, capsys
     capsys.readouterr()
     assert main(["eval", "--checkpoint", str(run), "--tasks", "open_drawer"]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("aloha-gpa: error: --tasks: applies to keyframe policies;") and err.count("\n") == 1
+    message = f"aloha-gpa: error: --tasks: applies to keyframe policies only; {run} holds a chunk policy\n"
+    assert err == message
 
 
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [
-        (["--policy", "act", "--tasks", "open_drawer"], "--tasks: applies to the keyframe policies"),
+        (["--policy", "act", "--tasks", "open_drawer"], "--tasks: applies to keyframe policies only; act is"),
         (["--policy", "rvt2", "--tasks", "close_jar"], "tasks: no episodes of ['close_jar']"),
-        (["--policy", "act", "--view-resolution", "96"], "--view-resolution: applies to the keyframe"),
+        (["--policy", "act", "--view-resolution", "96"], "--view-resolution: applies to keyframe policies"),
+        (["--policy", "rvt2", "--cameras", "front"], "--cameras: applies to chunk policies only; rvt2 is"),
+        (["--policy", "rvt2", "--image-size", "64x64"], "--image-size: applies to chunk policies only;"),
+        (["--policy", "rvt2", "--chunk-size", "10"], "--chunk-size: applies to chunk policies only;"),
+        (["--policy", "rvt2", "--lr-backbone", "1e-5"], "--lr-backbone: applies to chunk policies only;"),
+        (["--policy", "rvt2", "--backbone-weights", "w.pt"], "--backbone-weights: applies to chunk policies"),
         (["--policy", "rvt2", "--view-resolution", "18"], "StageConfig.resolution: 18 is not divisible"),
     ],
 )

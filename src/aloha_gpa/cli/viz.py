@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from aloha_gpa.cli import families
 from aloha_gpa.cli.argtypes import HelpFormatter
 
 
@@ -26,15 +27,4 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 
 
 def _run_view(args: argparse.Namespace) -> None:
-    from aloha_gpa.data.keyframe.episode import is_keyframe_file
-
-    if is_keyframe_file(args.episode):
-        from aloha_gpa.viz.keyframe import save_keyframe_recording as save_episode_recording
-        from aloha_gpa.viz.keyframe import view_keyframe_episode as view_episode
-    else:
-        from aloha_gpa.viz import save_episode_recording, view_episode
-
-    if args.save is None:
-        view_episode(args.episode)
-    else:
-        print(f"wrote {save_episode_recording(args.episode, args.save)}")
+    families.of_episode_file(args.episode).view(args.episode, args.save)

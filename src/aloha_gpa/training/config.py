@@ -185,6 +185,12 @@ class TrainConfig:
         """Whether the policy predicts keyframes (Panda) rather than action chunks (ALOHA)."""
         return self.policy in KEYFRAME_POLICY_NAMES
 
+    def set_bf16(self, bf16: bool) -> None:
+        """Train under bf16 (or fp32); a chunk policy also infers so (its ``InferenceConfig``)."""
+        self.bf16 = bf16
+        if not self.is_keyframe:
+            self.model.inference.bf16 = bf16
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

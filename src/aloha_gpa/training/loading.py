@@ -21,6 +21,13 @@ from aloha_gpa.training.checkpoint import (
 from aloha_gpa.training.families import family_of
 
 
+def checkpoint_policy(path: str | os.PathLike) -> str:
+    """The policy name a run or checkpoint folder holds, read from its config (nothing is loaded)."""
+    folder = resolve_checkpoint(path)
+    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
+    return read_train_config(folder / CONFIG_FILE, meta).policy
+
+
 def load_policy(
     path: str | os.PathLike,
     *,
