@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader
 from aloha_gpa.data import EpisodeFormatError
 from aloha_gpa.data.keyframe.dataset import KeyframeDataset, fuse_point_cloud, keyframe_files, keyframe_pairs
 from aloha_gpa.data.keyframe.episode import KeyframeEpisode, read_keyframe_episode
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASKS = ("meat_off_grill", "push_buttons")  # the tasks of the keyframe_tasks fixture (conftest)
 LOW, HIGH = np.array(SCENE_BOUNDS[:3]), np.array(SCENE_BOUNDS[3:])

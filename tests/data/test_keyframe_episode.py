@@ -19,8 +19,8 @@ from aloha_gpa.data.keyframe.generate import KeyframeGenerateConfig, generate_ke
 from aloha_gpa.data.keyframe.heuristic import discover_keyframes
 from aloha_gpa.envs import EnvConfig, RenderConfig
 from aloha_gpa.envs.panda.cameras import depth_to_points
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.loading import task_definition
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 ENV = EnvConfig("meat_off_grill", render=RenderConfig.fast(), cameras=("front", "wrist"))
 SIZE = (128, 128)

@@ -35,7 +35,8 @@ import rerun as rr
 import torch
 
 from aloha_gpa.data.keyframe.episode import KeyframeEpisode, read_keyframe_episode
-from aloha_gpa.envs.panda.constants import CONTROL_HZ, SCENE_BOUNDS
+from aloha_gpa.envs.panda.constants import CONTROL_HZ
+from aloha_gpa.geometry import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.policy import KeyframePolicy, KeyframePrediction
 from aloha_gpa.models.keyframe.render import VIEWS
 from aloha_gpa.viz.recording import RecordingFile

@@ -14,10 +14,10 @@ from aloha_gpa.envs.panda.constants import (
     FINGER_JOINTS,
     FINGER_OPEN,
     HOME_QPOS,
-    SCENE_BOUNDS,
     TABLE_TOP_Z,
     TCP_OFFSET,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.objects import place_free_body
 from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.task import COLORS
@@ -18,6 +17,7 @@ from aloha_gpa.envs.panda.tasks.close_jar import (
     SUCCESS_HEIGHT,
     SUCCESS_RADIUS,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "close_jar"
 

@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.objects import place_free_body
 from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.task import COLORS
@@ -22,6 +21,7 @@ from aloha_gpa.envs.panda.tasks.insert_peg import (
     RING_HALF_HEIGHT,
     outside_base,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "insert_onto_square_peg"
 

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS, TABLE_TOP_Z
+from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import MotionController
 from aloha_gpa.envs.panda.objects import place_free_body, rotate_z
 from aloha_gpa.envs.panda.tasks.meat_off_grill import (
@@ -20,6 +20,7 @@ from aloha_gpa.envs.panda.tasks.meat_off_grill import (
     SIDE_OFFSET,
     STEAK_HALF,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "meat_off_grill"
 RESTING_HEIGHT = {"chicken": CHICKEN_RADIUS, "steak": STEAK_HALF[2]}

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.tasks.open_drawer import (
     BEARING_RANGE,
     DRAWERS,
     REACH_RANGE,
     YAW_RANGE,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "open_drawer"
 

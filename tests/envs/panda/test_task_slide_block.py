@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.objects import place_free_body, rotate_z
 from aloha_gpa.envs.panda.tasks.slide_block import (
     BLOCK_HALF,
@@ -15,6 +14,7 @@ from aloha_gpa.envs.panda.tasks.slide_block import (
     TARGET_OFFSETS,
     TARGETS,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "slide_block_to_color_target"
 

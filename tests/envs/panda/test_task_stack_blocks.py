@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES, SCENE_BOUNDS, TABLE_TOP_Z
+from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES, TABLE_TOP_Z
 from aloha_gpa.envs.panda.objects import place_free_body, rotate_z
 from aloha_gpa.envs.panda.scripted import run_script
 from aloha_gpa.envs.panda.task import COLORS
@@ -20,6 +20,7 @@ from aloha_gpa.envs.panda.tasks.stack_blocks import (
     STACK_SPACING,
     TARGETS,
 )
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "stack_blocks"
 

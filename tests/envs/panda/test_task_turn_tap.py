@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
 from aloha_gpa.envs.panda.tasks.turn_tap import HANDLES
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 TASK = "turn_tap"
 

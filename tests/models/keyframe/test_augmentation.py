@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
+from aloha_gpa.geometry import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.augmentation import quaternion_multiply, se3_augment, yaw_matrix
 
 LOW, HIGH = torch.tensor(SCENE_BOUNDS[:3]), torch.tensor(SCENE_BOUNDS[3:])

@@ -9,7 +9,7 @@ from torch.utils.data import default_collate
 
 from aloha_gpa.data.keyframe.dataset import KeyframeDataset, grasp_keyframes, grasp_pairs, keyframe_files
 from aloha_gpa.data.keyframe.episode import KeyframeEpisode
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
+from aloha_gpa.geometry import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.config import KeyframeConfig
 from aloha_gpa.models.keyframe.grasp import KeyframeGraspDetector, detector_config, grasp_errors
 from aloha_gpa.models.keyframe.policy import KeyframePolicy

@@ -5,8 +5,8 @@ import math
 import pytest
 import torch
 
+from aloha_gpa.geometry import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.render import (
-    SCENE_BOUNDS,
     VIEWS,
     place_in_cube,
     points_to_world,

@@ -24,7 +24,7 @@ from torch.utils.data import Dataset
 from aloha_gpa.data.folders import EPISODE_GLOB, episode_sort_key, split_episodes
 from aloha_gpa.data.hdf5 import EpisodeFormatError
 from aloha_gpa.data.keyframe.episode import KeyframeEpisode, is_keyframe_file, read_keyframe_episode
-from aloha_gpa.envs.panda.constants import SCENE_BOUNDS
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 
 class KeyframeTimeline(Protocol):

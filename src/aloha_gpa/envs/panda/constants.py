@@ -1,7 +1,7 @@
 """The Panda suite's fixed numbers: geometry (RLBench's), cameras, joints and control rates.
 
 World frame as RLBench's: +x away from the robot towards the front camera, +z up. RVT-2's
-workspace cube ``SCENE_BOUNDS`` holds the table top and every task object.
+workspace cube ``aloha_gpa.geometry.SCENE_BOUNDS`` holds the table top and every task object.
 """
 
 from __future__ import annotations
@@ -13,8 +13,6 @@ PHYSICS_TIMESTEP = 0.002
 CONTROL_HZ = 20
 """Control rate of the continuous environment and of the recorded trajectories (RLBench's 20 Hz)."""
 
-SCENE_BOUNDS = (-0.3, -0.5, 0.6, 0.7, 0.5, 1.6)
-"""RVT's ``SCENE_BOUNDS`` (x0, y0, z0, x1, y1, z1), metres: the 1 m workspace cube."""
 TABLE_TOP_Z = 0.752
 """Height of the table top (RLBench's table is 0.752 m high)."""
 TABLE_HALF_SIZE = (0.6, 0.6, 0.2)

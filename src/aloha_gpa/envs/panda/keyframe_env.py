@@ -24,9 +24,10 @@ import numpy as np
 from gymnasium import spaces
 
 from aloha_gpa.envs.config import EnvConfig, RenderConfig
-from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES, SCENE_BOUNDS
+from aloha_gpa.envs.panda.constants import MAX_KEYFRAMES
 from aloha_gpa.envs.panda.motion import MotionController, MotionError, Waypoint
 from aloha_gpa.envs.rendering import CameraRig
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 LOW_DIM_KEYS = {
     "tcp_pose": 7,

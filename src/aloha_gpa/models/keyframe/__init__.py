@@ -4,6 +4,7 @@ language encoders, the per-stage networks (RVT-2 / C2F-RAM) and their action hea
 Pure torch and scene-free: scene bounds are arguments (``SCENE_BOUNDS`` is RVT's default).
 """
 
+from aloha_gpa.geometry import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.heads import ActionHeads, ConvexUpsample, noisy_bins, sample_features
 from aloha_gpa.models.keyframe.heatmap import (
     decode,
@@ -21,7 +22,6 @@ from aloha_gpa.models.keyframe.language import (
 )
 from aloha_gpa.models.keyframe.render import (
     RESOLUTION,
-    SCENE_BOUNDS,
     VIEWS,
     View,
     place_in_cube,

@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from aloha_gpa.geometry import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.language import LANGUAGE_ENCODERS
-from aloha_gpa.models.keyframe.render import SCENE_BOUNDS
 from aloha_gpa.models.keyframe.stages import STAGE_NETWORKS, StageConfig
 
 SPLAT_RADIUS_CUBE = 0.012

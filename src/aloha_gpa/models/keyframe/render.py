@@ -24,8 +24,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-SCENE_BOUNDS: tuple[float, float, float, float, float, float] = (-0.3, -0.5, 0.6, 0.7, 0.5, 1.6)
-"""RVT's (x_min, y_min, z_min, x_max, y_max, z_max) in metres: a 1 m cube."""
+from aloha_gpa.geometry import SCENE_BOUNDS
 
 RESOLUTION = 224
 """RVT-2's rendered image size per view."""
