@@ -207,7 +207,7 @@ def budget_lr(cell: Cell) -> float:
 
 def input_size(cell: Cell) -> tuple[int, int]:
     """The policy's input size (the preset's unless the cell says otherwise)."""
-    return cell.image_size or tuple(preset_training(cell.preset)["image_size"])
+    return cell.image_size or tuple(preset_training(cell.preset)["input_size"])
 
 
 def record_size(plan: Plan, cell: Cell) -> tuple[int, int]:
@@ -268,7 +268,7 @@ def pretrain(plan: Plan, layout: Layout, cells: list[Cell], threads: int) -> Non
             str(data(plan, layout, cell)),
             "--preset",
             cell.preset,
-            "--image-size",
+            "--input-size",
             f"{size[0]}x{size[1]}",
             "--out",
             str(folder),
@@ -301,7 +301,7 @@ def train_cell(plan: Plan, layout: Layout, cell: Cell, threads: int) -> None:
         str(steps),
         "--seed",
         str(cell.seed),
-        "--image-size",
+        "--input-size",
         f"{size[0]}x{size[1]}",
         "--out",
         str(run),

@@ -115,7 +115,7 @@ class Context:
 
     @property
     def image_size(self) -> tuple[int, int]:
-        return tuple(preset_training(self.preset)["image_size"])
+        return tuple(preset_training(self.preset)["input_size"])
 
     @cached_property
     def aloha_data(self) -> Path:

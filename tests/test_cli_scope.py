@@ -44,8 +44,8 @@ def test_a_scoped_flag_says_whom_it_applies_to_and_is_rejected_elsewhere():
             "--tasks: applies to keyframe policies only; --oracle replays the scripted demos of insertion",
         ),
         (
-            ["fps", "--policies", "rvt2", "--image-size", "64x64"],
-            "--image-size: applies to chunk policies only; --policies rvt2 has none",
+            ["fps", "--policies", "rvt2", "--input-size", "64x64"],
+            "--input-size: applies to chunk policies only; --policies rvt2 has none",
         ),
         (
             ["train", "--resume", "runs/x", "--lr", "0.1"],

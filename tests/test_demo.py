@@ -30,6 +30,6 @@ def test_learning_demo_trains_and_evaluates_act(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "$ aloha-gpa train --policy act" in printed and "--preset cpu" in printed and "done in" in printed
     info = json.loads((tmp_path / "eval" / "act" / "eval_info.json").read_text())
-    assert len(info["episodes"]) == 1 and info["config"]["image_size"] == [120, 160]
+    assert len(info["episodes"]) == 1 and info["config"]["input_size"] == [120, 160]
     run = tmp_path / "runs" / "act" / "checkpoints" / "last"
     assert json.loads((run / "config.json").read_text())["step"] == 5

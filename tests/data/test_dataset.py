@@ -48,8 +48,8 @@ def test_chunks_and_padding_at_episode_end(recorded):
 
 def test_memory_and_lazy_strategies_agree_and_report(recorded):
     paths = episode_paths(recorded)
-    memory = DemoDataset(paths, chunk_size=10, image_size=(12, 16), in_memory=True)
-    lazy = DemoDataset(paths, chunk_size=10, image_size=(12, 16), in_memory=False)
+    memory = DemoDataset(paths, chunk_size=10, input_size=(12, 16), in_memory=True)
+    lazy = DemoDataset(paths, chunk_size=10, input_size=(12, 16), in_memory=False)
     auto_small = DemoDataset(paths, chunk_size=10)
     auto_big = DemoDataset(paths, chunk_size=10, memory_budget=1000)
     assert (memory.frames.strategy, lazy.frames.strategy) == ("memory", "lazy")

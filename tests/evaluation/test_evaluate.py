@@ -136,7 +136,7 @@ def test_oracle_rejects_an_unknown_start_state(current_oracle):
 def test_policy_gets_stacked_tensors_and_video_and_steps_are_written(tmp_path):
     policy, logger = HoldPolicy(), FakeLogger()
     rendered = env(cameras=("top", "left_wrist"), image_size=TINY, render=RenderConfig.fast())
-    settings = {"episodes": 1, "seed": 5, "image_size": TINY}
+    settings = {"episodes": 1, "seed": 5, "input_size": TINY}
     result = evaluate(policy, config(rendered, **settings), logger=logger, video_dir=tmp_path)
     obs = policy.observations[0]
     assert obs["images"].shape == (1, 2, 3, *TINY) and obs["images"].dtype == torch.uint8

@@ -30,7 +30,7 @@ def recorded(tmp_path_factory):
 
 def training_frame(file):
     """Frame t=0 as training sees it: (1, 3, 32, 40) uint8."""
-    return DemoDataset([file], chunk_size=1, cameras=("top",), image_size=POLICY_INPUT)[0]["images"]
+    return DemoDataset([file], chunk_size=1, cameras=("top",), input_size=POLICY_INPUT)[0]["images"]
 
 
 def evaluation_frame(config, seed):
@@ -48,7 +48,7 @@ def test_evaluation_frames_equal_the_training_frames(recorded):
     losslessly stored (lzf), then the same resize."""
     recording, file, seed = recorded
     assert recording.env.image_size == RECORDED and recording.env.render.is_fast
-    config = EvalConfig(env=recording.env, image_size=POLICY_INPUT, episodes=1, seed=seed)
+    config = EvalConfig(env=recording.env, input_size=POLICY_INPUT, episodes=1, seed=seed)
     expected = training_frame(file)
     assert expected.shape == (1, 3, *POLICY_INPUT) and expected.dtype == torch.uint8
     assert torch.equal(evaluation_frame(config, seed), expected)
@@ -59,7 +59,7 @@ def test_rendering_at_the_input_size_differs_from_the_training_frames(recorded):
     (measured: max abs difference 136, mean 8.3 grey levels)."""
     recording, file, seed = recorded
     config = EvalConfig(
-        env=recording.env.replace(image_size=POLICY_INPUT), image_size=None, episodes=1, seed=seed
+        env=recording.env.replace(image_size=POLICY_INPUT), input_size=None, episodes=1, seed=seed
     )
     direct = evaluation_frame(config, seed)
     expected = training_frame(file)

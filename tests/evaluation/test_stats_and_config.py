@@ -69,7 +69,7 @@ def test_eval_config_defaults_and_seeds():
     config = EvalConfig(EnvConfig("insertion", cameras=["top", "angle"]))
     assert (config.env.control_hz, config.episodes, config.seed, config.num_envs) == (50, 50, 1000, 1)
     assert config.env.cameras == ("top", "angle") and config.env.image_size == (480, 640)
-    assert config.image_size is None  # the policy sees the rendered size
+    assert config.input_size is None  # the policy sees the rendered size
     assert config.steps == 400 and EvalConfig(EnvConfig("insertion", control_hz=100)).steps == 800
     assert config.seeds[:2] == [1000, 1001] and len(config.seeds) == 50
     assert EvalConfig(EnvConfig("insertion", seed=3)).env.seed is None  # episodes have their own seeds
@@ -84,10 +84,10 @@ def test_eval_config_from_training_info_takes_the_data_settings():
         render=RenderConfig.fast(),
         physics="current",
     )
-    info = {"env": recorded, "cameras": ("top",), "image_size": (240, 320), "policy": "act"}
+    info = {"env": recorded, "cameras": ("top",), "input_size": (240, 320), "policy": "act"}
     config = EvalConfig.from_training_info(info, episodes=3)
     assert (config.env.task, config.env.control_hz, config.episodes) == ("transfer_cube", 100, 3)
-    assert (config.env.cameras, config.image_size, config.env.render.is_fast, config.env.physics) == (
+    assert (config.env.cameras, config.input_size, config.env.render.is_fast, config.env.physics) == (
         ("top",),
         (240, 320),
         True,
@@ -110,7 +110,7 @@ def test_eval_config_from_training_info_takes_the_data_settings():
         ({}, {"seed": -1}, r"^seed: expected an integer in 0\.\.2\*\*32 - episodes, got -1$"),
         ({"cameras": ("top", "roof")}, {}, r"^cameras: unknown camera\(s\) \['roof'\]"),
         ({"image_size": (0, 64)}, {}, r"^image_size: expected two positive integers"),
-        ({}, {"image_size": (0, 64)}, r"^image_size: expected None or two positive integers"),
+        ({}, {"input_size": (0, 64)}, r"^input_size: expected None or two positive integers"),
         ({"physics": "mjx"}, {}, r"^physics: unknown profile 'mjx'"),
         ({}, {"num_envs": 0}, r"^num_envs: expected an integer >= 1, got 0$"),
         ({}, {"temporal_ensemble": -0.1}, r"^temporal_ensemble: expected None or a number >= 0, got -0\.1$"),

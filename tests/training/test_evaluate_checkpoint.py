@@ -20,21 +20,21 @@ def test_eval_of_a_checkpoint_writes_results_and_a_recording(data_folder, tmp_pa
     assert "1 touch" in printed and str(out / "eval_info.json") in printed
     info = json.loads((out / "eval_info.json").read_text())
     # rendered in the recording's env (size and look) for the policy's input size (here the same)
-    assert info["config"]["env"] == ENV.to_dict() and info["config"]["image_size"] == [60, 80]
+    assert info["config"]["env"] == ENV.to_dict() and info["config"]["input_size"] == [60, 80]
     assert RenderConfig(**info["config"]["env"]["render"]).is_fast
     assert len(info["episodes"]) == 1 and info["episodes"][0]["steps"] == 400
     assert recording.stat().st_size > 0
 
 
 def test_fps_command_prints_one_row_per_policy_and_precision(capsys):
-    argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
+    argv = ["fps", "--policies", "act", "--preset", "cpu", "--input-size", "64x64", "--iterations", "1"]
     assert cli([*argv, "--threads", "1", "--precision", "fp32", "bf16"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("act ")]
     assert len(rows) == 2 and "fp32" in rows[0] and "bf16" in rows[1] and "GFLOP/chunk" in rows[0]
 
 
 def test_fps_command_measures_bf16_by_default_only_where_it_is_native(capsys, monkeypatch):
-    argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
+    argv = ["fps", "--policies", "act", "--preset", "cpu", "--input-size", "64x64", "--iterations", "1"]
     monkeypatch.setattr(precision, "native_bf16", lambda device=None: False)
     assert cli([*argv, "--threads", "1"]) == 0
     out = capsys.readouterr().out
@@ -43,7 +43,7 @@ def test_fps_command_measures_bf16_by_default_only_where_it_is_native(capsys, mo
 
 
 def test_fps_command_times_compiled_against_eager(capsys):
-    argv = ["fps", "--policies", "act", "--preset", "cpu", "--image-size", "64x64", "--iterations", "1"]
+    argv = ["fps", "--policies", "act", "--preset", "cpu", "--input-size", "64x64", "--iterations", "1"]
     assert cli([*argv, "--threads", "1", "--precision", "fp32", "--compile"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("act ")]
     assert len(rows) == 2 and "eager" in rows[1] and "compiled" in rows[1] and "compiling took" in rows[1]

@@ -8,7 +8,7 @@ import torch
 from torch.utils.data import default_collate
 
 from aloha_gpa.cli import main
-from aloha_gpa.training import load_policy, load_run_config, make_keyframe_train_config, train
+from aloha_gpa.training import TrainConfig, load_policy, load_run_config, make_keyframe_train_config, train
 from aloha_gpa.training.families import KEYFRAME
 
 torch.set_num_threads(1)
@@ -36,6 +36,10 @@ def test_run_folder_and_checkpoint_round_trip(trained_run):
     assert info["family"] == "keyframe" and info["policy"] == "c2f_ram"
     assert info["tasks"] == ("meat_off_grill", "push_buttons") and info["cameras"] == ("front", "wrist")
     config = load_run_config(run)
+    assert config.input_size is None and "input_size" not in info  # it reads point clouds, not frames
+    earlier = {**config.to_dict(), "image_size": [128, 128]}  # runs saved before input_size was named
+    del earlier["input_size"]
+    assert TrainConfig.from_dict(earlier) == config
     dataset = KEYFRAME.datasets(config, KEYFRAME.read_recording(config)).val
     batch = default_collate([dataset[0], dataset[1]])
     trained = summary.policy.eval().predict(batch)
@@ -110,7 +114,7 @@ def test_eval_of_an_aloha_checkpoint_rejects_tasks(data_folder, tmp_path, capsys
         (["--policy", "rvt2", "--tasks", "close_jar"], "tasks: no episodes of ['close_jar']"),
         (["--policy", "act", "--view-resolution", "96"], "--view-resolution: applies to keyframe policies"),
         (["--policy", "rvt2", "--cameras", "front"], "--cameras: applies to chunk policies only; rvt2 is"),
-        (["--policy", "rvt2", "--image-size", "64x64"], "--image-size: applies to chunk policies only;"),
+        (["--policy", "rvt2", "--input-size", "64x64"], "--input-size: applies to chunk policies only;"),
         (["--policy", "rvt2", "--chunk-size", "10"], "--chunk-size: applies to chunk policies only;"),
         (["--policy", "rvt2", "--lr-backbone", "1e-5"], "--lr-backbone: applies to chunk policies only;"),
         (["--policy", "rvt2", "--backbone-weights", "w.pt"], "--backbone-weights: applies to chunk policies"),

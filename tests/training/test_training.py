@@ -43,9 +43,12 @@ def observation(seed=0):
 def test_presets_build_valid_configs(data_folder, tmp_path, monkeypatch):
     for preset, size in (("paper", (480, 640)), ("cpu", (120, 160)), ("smoke", (60, 80))):
         config = make_train_config("gpa_ram", data_folder, tmp_path / "run", preset=preset)
-        assert config.image_size == size
+        assert config.input_size == size
         assert (config.model.act.state_size, config.model.act.action_size) == (14, 14)  # the data's env
         assert TrainConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+        earlier = config.to_dict()  # runs saved before input_size was named
+        earlier["image_size"] = earlier.pop("input_size")
+        assert TrainConfig.from_dict(json.loads(json.dumps(earlier))) == config
     for native in (True, False):  # the cpu preset's bf16: where the hardware computes it
         monkeypatch.setattr(precision, "native_bf16", lambda device=None, native=native: native)
         config = make_train_config("act", data_folder, tmp_path, preset="cpu")
@@ -100,7 +103,7 @@ def test_smoke_training_gives_a_checkpoint_that_acts_like_the_model(
         "best",
     }
     loaded, info = load_policy(run / "checkpoints" / "last")
-    assert info["policy"] == name and info["env"] == ENV and info["image_size"] == SIZE
+    assert info["policy"] == name and info["env"] == ENV and info["input_size"] == SIZE
     assert info["cameras"] == ("top",) and info["step"] == 4 and info["data"] == str(data_folder)
     summary.policy.eval()
     obs = observation()
@@ -166,7 +169,7 @@ def test_gpa_without_a_detector_is_refused(data_folder, tmp_path, capsys):
 
 def test_detector_for_other_images_is_refused(detector_folder):
     with pytest.raises(CheckpointError, match=r"trained on cameras \['top'\] at \[60, 80\]"):
-        load_detector(detector_folder, cameras=("top",), image_size=(120, 160))
+        load_detector(detector_folder, cameras=("top",), input_size=(120, 160))
 
 
 def test_existing_run_needs_resume(data_folder, tmp_path):
@@ -212,7 +215,7 @@ def test_pretrain_grasp_reports_validation_errors(data_folder, tmp_path, capsys)
     assert meta["grasp"]["bf16"] is True  # --bf16 over the smoke preset's fp32
     assert meta["val_frames"] > 0 and meta["validation"]["position_error_m"] > 0
     assert meta["recording"] == read_recording(data_folder).to_dict() and meta["n_arms"] == 2
-    assert load_detector(out, cameras=("top",), image_size=SIZE).n_cameras == 1
+    assert load_detector(out, cameras=("top",), input_size=SIZE).n_cameras == 1
 
 
 def test_pretrain_grasp_flag_trains_the_detector_first(data_folder, tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 
-def image_size(text: str) -> tuple[int, int]:
+def height_by_width(text: str) -> tuple[int, int]:
     """``HEIGHTxWIDTH`` (such as ``480x640``) -> (height, width)."""
     try:
         height, width = (int(v) for v in text.lower().split("x"))

@@ -14,7 +14,7 @@ from aloha_gpa.training.config import TrainConfig
 
 ALOHA = SUITES["aloha"]
 DEFAULT_CAMERAS = ALOHA.default_cameras
-PAPER_IMAGE_SIZE = (480, 640)
+PAPER_INPUT_SIZE = (480, 640)
 """ACT's (and the paper's) camera images: ``fps``'s default for the chunk policies."""
 
 
@@ -55,7 +55,7 @@ class ChunkCommands:
             batch_size=args.batch_size,
             lr=args.lr,
             lr_backbone=args.lr_backbone,
-            image_size=args.image_size,
+            input_size=args.input_size,
             seed=args.seed,
             loader_workers=args.loader_workers,
             bf16=args.bf16,
@@ -71,7 +71,7 @@ class ChunkCommands:
 
         out = Path(config.out) / "grasp"
         grasp = make_grasp_config(
-            config.data, out, preset=config.preset, image_size=config.image_size, seed=config.seed, bf16=bf16
+            config.data, out, preset=config.preset, input_size=config.input_size, seed=config.seed, bf16=bf16
         )
         _print_detector(pretrain_grasp(grasp, cameras=config.model.act.cameras), out)
         return out
@@ -90,7 +90,7 @@ class ChunkCommands:
             preset=args.preset,
             steps=args.steps,
             batch_size=args.batch_size,
-            image_size=args.image_size,
+            input_size=args.input_size,
             seed=args.seed,
             bf16=args.bf16,
         )
@@ -148,7 +148,7 @@ class ChunkCommands:
         from aloha_gpa.evaluation.chunk.speed import SpeedSetting, compiled_rows, fps_rows
         from aloha_gpa.training.config import preset_model
 
-        size = args.image_size or PAPER_IMAGE_SIZE
+        size = args.input_size or PAPER_INPUT_SIZE
         print(f"chunk policies: {size_text(size)} images, a fresh chunk per call")
         act = preset_model(args.preset, ("top",), STATE_SIZE, ACTION_SIZES["joint"])
         setting = SpeedSetting(args.n_cameras or [1], size, act, args.ram_mixer, args.iterations, device)

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from aloha_gpa.cli import families
-from aloha_gpa.cli.argtypes import HelpFormatter, image_size, size_text
+from aloha_gpa.cli.argtypes import HelpFormatter, height_by_width, size_text
 from aloha_gpa.cli.scope import ALOHA_TASKS, OWNER_OF_SUITE, PANDA_TASKS, FlagScope
 from aloha_gpa.data import folders
 from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig, suite_of
@@ -58,7 +58,7 @@ def _add_generate(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--image-size",
-        type=image_size,
+        type=height_by_width,
         metavar="HxW",
         help=f"frame size (default: ALOHA {size_text(ALOHA.default_image_size)}, "
         f"Panda {size_text(PANDA.default_image_size)})",

@@ -10,6 +10,7 @@ from aloha_gpa.cli import families
 from aloha_gpa.cli.argtypes import HelpFormatter
 from aloha_gpa.cli.scope import ALOHA_TASKS, CHUNK, KEYFRAME, OWNER_OF_SUITE, FlagScope
 from aloha_gpa.envs import SUITES, suite_of
+from aloha_gpa.evaluation.results import EVAL_SEED
 
 ALOHA = SUITES["aloha"]
 PANDA = SUITES["panda"]
@@ -34,7 +35,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "task (default: the checkpoint's)",
     )
     parser.add_argument("--episodes", type=int, default=50, help="episodes (keyframe policies: per task)")
-    parser.add_argument("--seed", type=int, default=1000, help="seed of the first episode")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED, help="seed of the first episode")
     _add_output_options(parser)
     scope = FlagScope()
     scope.add(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from aloha_gpa.cli import families
-from aloha_gpa.cli.argtypes import HelpFormatter, image_size, size_text
-from aloha_gpa.cli.chunk import PAPER_IMAGE_SIZE
+from aloha_gpa.cli.argtypes import HelpFormatter, height_by_width, size_text
+from aloha_gpa.cli.chunk import PAPER_INPUT_SIZE
 from aloha_gpa.cli.scope import CHUNK, OWNER_OF_FAMILY, FlagScope
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
@@ -47,11 +47,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     )
     scope.add(
         parser,
-        "--image-size",
+        "--input-size",
         owner=CHUNK,
-        type=image_size,
+        type=height_by_width,
         metavar="HxW",
-        help=f"image size (default: {size_text(PAPER_IMAGE_SIZE)})",
+        help=f"the policy's frames (default: {size_text(PAPER_INPUT_SIZE)})",
     )
     scope.add(
         parser,

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from aloha_gpa.cli import families
-from aloha_gpa.cli.argtypes import HelpFormatter, image_size
+from aloha_gpa.cli.argtypes import HelpFormatter, height_by_width
 from aloha_gpa.cli.chunk import DEFAULT_CAMERAS
 from aloha_gpa.cli.scope import CHUNK, KEYFRAME, FlagScope
 from aloha_gpa.models.keyframe.language import LANGUAGE_ENCODERS
@@ -81,11 +81,11 @@ def _add_chunk_options(train: argparse.ArgumentParser, scope: FlagScope) -> None
     )
     scope.add(
         train,
-        "--image-size",
+        "--input-size",
         owner=CHUNK,
-        type=image_size,
+        type=height_by_width,
         metavar="HxW",
-        help=f"frames are resized to this {PRESET_DEFAULT}",
+        help=f"the policy's frames are resized to this {PRESET_DEFAULT}",
     )
     scope.add(
         train, "--chunk-size", owner=CHUNK, type=int, help=f"actions per chunk (ACT's k) {PRESET_DEFAULT}"
@@ -160,9 +160,9 @@ def _add_pretrain_grasp(commands: argparse._SubParsersAction) -> None:
     scope = FlagScope()
     scope.add(
         grasp,
-        "--image-size",
+        "--input-size",
         owner=CHUNK,
-        type=image_size,
+        type=height_by_width,
         metavar="HxW",
         help=f"frames are resized to this {PRESET_DEFAULT}",
     )

@@ -28,6 +28,8 @@ images (bf16 where the machine computes it natively, see ``aloha_gpa.precision``
 hour on two cores. ``smoke``: a few seconds, for tests and the demo."""
 SCHEDULES = ("constant", "cosine")
 ALL_POLICY_NAMES = (*POLICY_NAMES, *KEYFRAME_POLICY_NAMES)
+DEFAULT_INPUT_SIZE = (120, 160)
+"""What a chunk policy sees unless told otherwise: the ``cpu`` preset's frames."""
 """The chunked-action policies (ALOHA) and the keyframe policies (Panda)."""
 
 _MODELS = {
@@ -40,19 +42,19 @@ _MODELS = {
 }  # fmt: skip
 _TRAINING = {
     "paper": {"steps": 100_000, "batch_size": 8, "lr": 1e-5, "lr_backbone": 1e-5, "schedule": "constant",
-              "warmup_steps": 0, "image_size": (480, 640), "bf16": False, "val_every": 2000,
+              "warmup_steps": 0, "input_size": (480, 640), "bf16": False, "val_every": 2000,
               "checkpoint_every": 10_000, "log_every": 50, "loader_workers": 4, "val_batches": 50},
     "cpu": {"steps": 15_000, "batch_size": 8, "lr": 1e-4, "lr_backbone": 1e-4, "schedule": "cosine",
-            "warmup_steps": 200, "image_size": (120, 160), "bf16": NATIVE, "val_every": 1000,
+            "warmup_steps": 200, "input_size": (120, 160), "bf16": NATIVE, "val_every": 1000,
             "checkpoint_every": 2500, "log_every": 25, "loader_workers": 0, "val_batches": 25},
     "smoke": {"steps": 20, "batch_size": 2, "lr": 1e-4, "lr_backbone": 1e-4, "schedule": "constant",
-              "warmup_steps": 0, "image_size": (60, 80), "bf16": False, "val_every": 10,
+              "warmup_steps": 0, "input_size": (60, 80), "bf16": False, "val_every": 10,
               "checkpoint_every": 10, "log_every": 5, "loader_workers": 0, "val_batches": 2},
 }  # fmt: skip
 _GRASP = {
-    "paper": {"steps": 20_000, "batch_size": 16, "lr": 1e-4, "image_size": (480, 640), "bf16": False},
-    "cpu": {"steps": 1500, "batch_size": 16, "lr": 3e-4, "image_size": (120, 160), "bf16": NATIVE},
-    "smoke": {"steps": 10, "batch_size": 2, "lr": 1e-4, "image_size": (60, 80), "bf16": False},
+    "paper": {"steps": 20_000, "batch_size": 16, "lr": 1e-4, "input_size": (480, 640), "bf16": False},
+    "cpu": {"steps": 1500, "batch_size": 16, "lr": 3e-4, "input_size": (120, 160), "bf16": NATIVE},
+    "smoke": {"steps": 10, "batch_size": 2, "lr": 1e-4, "input_size": (60, 80), "bf16": False},
 }
 
 
@@ -113,7 +115,10 @@ class TrainConfig:
         weight_decay: AdamW weight decay (not applied to norms, biases or SSM A / D).
         grad_clip: max global gradient norm.
         schedule: ``constant`` or ``cosine`` (to 0 at ``steps``), after ``warmup_steps`` linear warm-up.
-        image_size: (h, w) frames are resized to; the policy sees this size at evaluation too.
+        input_size: (h, w) a chunk policy's frames are resized to, in training and at evaluation
+            (the recording's render size is its ``EnvConfig.image_size``); ``None`` for keyframe
+            policies, which see point clouds rendered into virtual views (chunk default
+            :data:`DEFAULT_INPUT_SIZE`).
         val_fraction: share of episodes held out for the validation loss.
         val_every, val_batches: validation period (steps) and how many fixed batches it averages.
         checkpoint_every, log_every: periods in steps.
@@ -138,7 +143,7 @@ class TrainConfig:
     grad_clip: float = 10.0
     schedule: str = "cosine"
     warmup_steps: int = 200
-    image_size: tuple[int, int] = (120, 160)
+    input_size: tuple[int, int] | None = None
     val_fraction: float = 0.1
     val_every: int = 1000
     val_batches: int = 25
@@ -174,10 +179,14 @@ class TrainConfig:
             )
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction: expected a value in (0, 1), got {self.val_fraction}")
-        self.image_size = tuple(self.image_size)
-        if len(self.image_size) != 2 or min(self.image_size) < 32:
+        if self.is_keyframe:
+            if self.input_size is not None:
+                raise ValueError(f"input_size: a keyframe policy reads no images, got {self.input_size}")
+            return
+        self.input_size = tuple(self.input_size or DEFAULT_INPUT_SIZE)
+        if len(self.input_size) != 2 or min(self.input_size) < 32:
             raise ValueError(
-                f"image_size: expected (height, width) of at least 32 each, got {self.image_size}"
+                f"input_size: expected (height, width) of at least 32 each, got {self.input_size}"
             )
 
     @property
@@ -196,7 +205,11 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_dict`; runs saved before ``input_size`` had its name read too."""
         values = dict(values)
+        if "image_size" in values:  # the earlier name (a keyframe run copied its render size there)
+            legacy = values.pop("image_size")
+            values.setdefault("input_size", None if values["policy"] in KEYFRAME_POLICY_NAMES else legacy)
         if values["policy"] in KEYFRAME_POLICY_NAMES:
             values["model"] = KeyframeConfig.from_dict(values["model"])
         else:
@@ -215,7 +228,7 @@ class GraspConfig:
     batch_size: int = 16
     lr: float = 3e-4
     weight_decay: float = 1e-4
-    image_size: tuple[int, int] = (120, 160)
+    input_size: tuple[int, int] = (120, 160)
     val_fraction: float = 0.1
     seed: int = 0
     bf16: bool | str = NATIVE
@@ -227,7 +240,7 @@ class GraspConfig:
         _positive(self, ("steps", "batch_size", "lr", "log_every"))
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction: expected a value in (0, 1), got {self.val_fraction}")
-        self.image_size = tuple(self.image_size)
+        self.input_size = tuple(self.input_size)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -242,7 +255,7 @@ def policy_config_from_dict(values: dict[str, Any]) -> PolicyConfig:
 
 
 def preset_training(preset: str) -> dict[str, Any]:
-    """The training settings of ``preset`` (steps, batch size, image size, ...), a fresh copy."""
+    """The training settings of ``preset`` (steps, batch size, input size, ...), a fresh copy."""
     _check_preset(preset)
     return dict(_TRAINING[preset])
 
@@ -323,7 +336,6 @@ def make_keyframe_train_config(
         out=str(out),
         preset=preset,
         model=model,
-        image_size=recording.env.image_size,
         tasks=recording.tasks,
         lr_backbone=training["lr"],
         **training,

@@ -48,7 +48,7 @@ def load_policy(
     Returns:
         (policy, info) where ``info`` holds ``family`` (``chunk`` or ``keyframe``), ``env`` (the
         :class:`~aloha_gpa.envs.EnvConfig` the training data was recorded in), ``cameras`` and
-        ``image_size`` (what the policy sees), ``data`` (the data folder(s)), ``policy``, ``step``
+        ``input_size`` (a chunk policy's frames), ``data`` (the data folder(s)), ``policy``, ``step``
         and ``checkpoint``; a keyframe policy's also ``tasks``.
     """
     folder = resolve_checkpoint(path)

@@ -29,7 +29,7 @@ class DemoDataset(Dataset):
         paths: episode files.
         chunk_size: actions per item (ACT's k).
         cameras: cameras per item, in this order.
-        image_size: (h, w) to resize frames to; ``None`` keeps the recorded size.
+        input_size: (h, w) to resize frames to; ``None`` keeps the recorded size.
         in_memory: force the frame strategy; ``None`` decides by ``memory_budget`` (see ``describe()``).
     """
 
@@ -39,12 +39,12 @@ class DemoDataset(Dataset):
         *,
         chunk_size: int,
         cameras: Sequence[str] = ("top",),
-        image_size: tuple[int, int] | None = None,
+        input_size: tuple[int, int] | None = None,
         in_memory: bool | None = None,
         memory_budget: int = DEFAULT_MEMORY_BUDGET,
     ) -> None:
         frames = FrameStore(
-            paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
+            paths, cameras, input_size=input_size, in_memory=in_memory, memory_budget=memory_budget
         )
         episodes = [read_episode(p, cameras=()) for p in frames.paths]
         self._set(frames, [e.qpos for e in episodes], [e.action for e in episodes], chunk_size)
@@ -117,12 +117,12 @@ class GraspDataset(Dataset):
         paths: Sequence[str | os.PathLike],
         *,
         cameras: Sequence[str] = ("top",),
-        image_size: tuple[int, int] | None = None,
+        input_size: tuple[int, int] | None = None,
         in_memory: bool | None = None,
         memory_budget: int = DEFAULT_MEMORY_BUDGET,
     ) -> None:
         self.frames = FrameStore(
-            paths, cameras, image_size=image_size, in_memory=in_memory, memory_budget=memory_budget
+            paths, cameras, input_size=input_size, in_memory=in_memory, memory_budget=memory_budget
         )
         self.n_arms = len(ARMS)
         kinematics = GripperKinematics()

@@ -23,15 +23,15 @@ DEFAULT_MEMORY_BUDGET = 4 * 1024**3
 """Image bytes up to which a set is loaded into memory (4 GiB)."""
 
 
-def prepare_frames(frames: np.ndarray, image_size: tuple[int, int] | None) -> torch.Tensor:
+def prepare_frames(frames: np.ndarray, size: tuple[int, int] | None) -> torch.Tensor:
     """(N, H, W, 3) uint8 -> (N, 3, h, w) uint8, resized (bilinear, antialiased) when asked.
 
     Every frame a policy sees goes through this: training frames from the files, and the
-    evaluation frames rendered at the recorded size (``evaluation.rollout.policy_observation``).
+    evaluation frames rendered at the recorded size (``evaluation.chunk.rollout.policy_observation``).
     """
     tensor = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
-    if image_size is not None and tuple(tensor.shape[-2:]) != tuple(image_size):
-        tensor = F.resize(tensor, list(image_size), antialias=True)
+    if size is not None and tuple(tensor.shape[-2:]) != tuple(size):
+        tensor = F.resize(tensor, list(size), antialias=True)
     return tensor.contiguous()
 
 
@@ -41,7 +41,7 @@ class FrameStore:
     Args:
         paths: episode files.
         cameras: cameras to serve, in this order.
-        image_size: (h, w) to resize to; ``None`` keeps the recorded size.
+        input_size: (h, w) to resize to; ``None`` keeps the recorded size.
         in_memory: force a strategy; ``None`` loads into memory when the (resized) frames fit
             ``memory_budget`` bytes.
     """
@@ -51,7 +51,7 @@ class FrameStore:
         paths: Sequence[str | os.PathLike],
         cameras: Sequence[str],
         *,
-        image_size: tuple[int, int] | None = None,
+        input_size: tuple[int, int] | None = None,
         in_memory: bool | None = None,
         memory_budget: int = DEFAULT_MEMORY_BUDGET,
     ) -> None:
@@ -66,11 +66,11 @@ class FrameStore:
                     f"found only {list(summary.cameras)}"
                 )
         sizes = {s.image_size for s in summaries}
-        if image_size is None and len(sizes) > 1:
-            raise ValueError(f"image_size: episodes have different image sizes {sorted(sizes)}; pass one")
-        self.image_size = tuple(image_size) if image_size is not None else next(iter(sizes))
+        if input_size is None and len(sizes) > 1:
+            raise ValueError(f"input_size: episodes have different image sizes {sorted(sizes)}; pass one")
+        self.input_size = tuple(input_size) if input_size is not None else next(iter(sizes))
         self.lengths = [s.length for s in summaries]
-        frame_bytes = len(self.cameras) * 3 * self.image_size[0] * self.image_size[1]
+        frame_bytes = len(self.cameras) * 3 * self.input_size[0] * self.input_size[1]
         self.total_bytes = frame_bytes * sum(self.lengths)
         fits = self.total_bytes <= memory_budget
         self.strategy = "memory" if (in_memory if in_memory is not None else fits) else "lazy"
@@ -87,7 +87,7 @@ class FrameStore:
 
     def describe(self) -> str:
         """One line: strategy and memory, for logs."""
-        size = "x".join(map(str, self.image_size))
+        size = "x".join(map(str, self.input_size))
         if self.strategy == "memory":
             where = f"in memory ({self.memory_bytes / 1e6:.0f} MB)"
         else:
@@ -97,7 +97,7 @@ class FrameStore:
     def _load_episode(self, path: Path) -> torch.Tensor:
         with h5py.File(path, "r") as file:
             per_camera = [
-                prepare_frames(file[f"{schema.IMAGES}/{c}"][()], self.image_size) for c in self.cameras
+                prepare_frames(file[f"{schema.IMAGES}/{c}"][()], self.input_size) for c in self.cameras
             ]
         return torch.stack(per_camera, dim=1)  # (T, n_cameras, 3, h, w)
 
@@ -114,7 +114,7 @@ class FrameStore:
             return self._frames[episode][t]
         file = self._handle(self.paths[episode])
         images = [file[f"{schema.IMAGES}/{c}"][t : t + 1] for c in self.cameras]
-        return torch.cat([prepare_frames(image, self.image_size) for image in images])
+        return torch.cat([prepare_frames(image, self.input_size) for image in images])
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
@@ -139,14 +139,14 @@ class MemoryFrames:
         self.cameras = tuple(cameras)
         self.source = source
         self.lengths = [len(frames) for frames in self._frames]
-        self.image_size = tuple(self._frames[0].shape[-2:]) if self._frames else (0, 0)
+        self.input_size = tuple(self._frames[0].shape[-2:]) if self._frames else (0, 0)
 
     @property
     def memory_bytes(self) -> int:
         return sum(f.numel() for f in self._frames)
 
     def describe(self) -> str:
-        size = "x".join(map(str, self.image_size))
+        size = "x".join(map(str, self.input_size))
         return (
             f"{len(self._frames)} episodes, {sum(self.lengths)} frames of {self.cameras} at {size}, "
             f"decoded from {self.source} into memory ({self.memory_bytes / 1e6:.0f} MB)"

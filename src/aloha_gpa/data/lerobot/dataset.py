@@ -178,7 +178,7 @@ def _joint_arrays(data: LeRobotFolder) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def _decode_segments(
-    path: Path, segments: list[tuple[int, int, int]], image_size: tuple[int, int]
+    path: Path, segments: list[tuple[int, int, int]], input_size: tuple[int, int]
 ) -> dict[int, torch.Tensor]:
     """Frames ``start .. stop-1`` of the video ``path`` for each (start, stop, length) segment,
     (T, 3, h, w) uint8 resized, by segment start; the file is decoded once, in order."""
@@ -200,14 +200,14 @@ def _decode_segments(
                 raise EpisodeFormatError(
                     f"{path}: {len(frames)} frames at {start}..{stop}; expected the episode's length {length}"
                 )
-            result[start] = prepare_frames(np.stack(frames), image_size)
+            result[start] = prepare_frames(np.stack(frames), input_size)
     finally:
         stream.close()
     return result
 
 
 def _camera_frames(
-    data: LeRobotFolder, camera: str, positions: list[int], image_size: tuple[int, int]
+    data: LeRobotFolder, camera: str, positions: list[int], input_size: tuple[int, int]
 ) -> dict[int, torch.Tensor]:
     """Episodes ``positions``' frames of ``camera``, (T, 3, h, w) uint8 resized, by position."""
     key, fps = video_key(camera), data.info["fps"]
@@ -222,7 +222,7 @@ def _camera_frames(
         path = data.folder / data.info["video_path"].format(video_key=key, chunk_index=chunk, file_index=file)
         if not path.is_file():
             raise EpisodeFormatError(f"{path}: video file not found; expected {key}'s frames")
-        decoded = _decode_segments(path, list(segments.values()), image_size)
+        decoded = _decode_segments(path, list(segments.values()), input_size)
         result |= {position: decoded[segment[0]] for position, segment in segments.items()}
     return result
 
@@ -241,14 +241,14 @@ def lerobot_demo_sets(
     *,
     chunk_size: int,
     cameras: tuple[str, ...],
-    image_size: tuple[int, int] | None,
+    input_size: tuple[int, int] | None,
     val_fraction: float,
     seed: int,
     memory_budget: int = DEFAULT_MEMORY_BUDGET,
 ) -> LeRobotSets:
     """The DemoDatasets of a LeRobotDataset, split by episode as ``split_episodes`` splits files."""
     data = read_lerobot_folder(folder)
-    size = tuple(image_size) if image_size is not None else data.env.image_size
+    size = tuple(input_size) if input_size is not None else data.env.image_size
     frames_bytes = len(cameras) * 3 * size[0] * size[1] * sum(row["length"] for row in data.episodes)
     if frames_bytes > memory_budget:
         raise EpisodeFormatError(

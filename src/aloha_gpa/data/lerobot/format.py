@@ -1,4 +1,4 @@
-"""What the LeRobotDataset writer (``lerobot_export``) and reader (``lerobot_dataset``) share."""
+"""What the LeRobotDataset writer (``data.lerobot.export``) and reader (``data.lerobot.dataset``) share."""
 
 CODEBASE_VERSION = "v3.0"
 TASK_SENTENCES = {

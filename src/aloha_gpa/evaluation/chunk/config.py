@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from aloha_gpa.envs import EnvConfig
+from aloha_gpa.evaluation.results import EVAL_SEED
 
 
 @dataclass(frozen=True)
@@ -19,9 +20,9 @@ class EvalConfig:
             as in training). Its mode must be ``joint`` and its seed is unused (see ``seed``).
         episodes: number of episodes; episode ``i`` uses seed ``seed + i``.
         seed: seed of the first episode (fixes the object poses).
-        image_size: (height, width) the policy sees: rendered frames are resized to it with
-            ``data.frames.prepare_frames``, as training resized the recorded ones; ``None`` keeps
-            the rendered size.
+        input_size: (height, width) the policy sees: rendered frames are resized to it with
+            ``data.chunk.frames.prepare_frames``, as training resized the recorded ones; ``None``
+            keeps the rendered size.
         num_envs: environments stepped in parallel (``AsyncVectorEnv`` workers when > 1).
         temporal_ensemble: ACT's ensembling coefficient the policy was built with (recorded only).
         show_progress: show a progress bar with the running success rate.
@@ -29,8 +30,8 @@ class EvalConfig:
 
     env: EnvConfig
     episodes: int = 50
-    seed: int = 1000
-    image_size: tuple[int, int] | None = None
+    seed: int = EVAL_SEED
+    input_size: tuple[int, int] | None = None
     num_envs: int = 1
     temporal_ensemble: float | None = None
     show_progress: bool = field(default=True, compare=False)
@@ -52,13 +53,13 @@ class EvalConfig:
             )
         if not isinstance(self.show_progress, bool):
             raise ValueError(f"show_progress: expected True or False, got {self.show_progress!r}")
-        if self.image_size is not None:
-            size = tuple(self.image_size)
+        if self.input_size is not None:
+            size = tuple(self.input_size)
             if len(size) != 2 or not all(isinstance(v, int) and v > 0 for v in size):
                 raise ValueError(
-                    f"image_size: expected None or two positive integers, got {self.image_size!r}"
+                    f"input_size: expected None or two positive integers, got {self.input_size!r}"
                 )
-            object.__setattr__(self, "image_size", size)
+            object.__setattr__(self, "input_size", size)
         object.__setattr__(self, "env", self.env.replace(seed=None))
 
     @classmethod
@@ -68,7 +69,7 @@ class EvalConfig:
         size. ``overrides`` set any field, e.g. ``episodes`` or ``env`` (another rate)."""
         fields = {
             "env": info["env"].replace(cameras=tuple(info["cameras"])),
-            "image_size": tuple(info["image_size"]),
+            "input_size": tuple(info["input_size"]),
         }
         return cls(**{**fields, **overrides})
 
@@ -88,7 +89,7 @@ class EvalConfig:
             "env": self.env.to_dict(),
             "episodes": self.episodes,
             "seed": self.seed,
-            "image_size": list(self.image_size) if self.image_size else None,
+            "input_size": list(self.input_size) if self.input_size else None,
             "num_envs": self.num_envs,
             "temporal_ensemble": self.temporal_ensemble,
         }

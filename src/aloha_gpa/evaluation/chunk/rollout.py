@@ -83,16 +83,16 @@ def policy_observation(
     obs: dict[str, Any], config: EvalConfig, device: torch.device
 ) -> dict[str, torch.Tensor]:
     """A vector env observation as the policy takes it: images (B, V, 3, h, w) uint8 in
-    ``config.env.cameras`` order, resized to ``config.image_size`` with the training data's
+    ``config.env.cameras`` order, resized to ``config.input_size`` with the training data's
     :func:`~aloha_gpa.data.chunk.frames.prepare_frames` (V = 0 without cameras), qpos (B, state)
     float32, env_state float64."""
     batch = len(obs[keys.QPOS])
     cameras = config.env.cameras
     if cameras:
-        per_camera = [prepare_frames(obs[keys.IMAGES][camera], config.image_size) for camera in cameras]
+        per_camera = [prepare_frames(obs[keys.IMAGES][camera], config.input_size) for camera in cameras]
         images = torch.stack(per_camera, dim=1)
     else:
-        images = torch.zeros((batch, 0, 3, *(config.image_size or config.env.image_size)), dtype=torch.uint8)
+        images = torch.zeros((batch, 0, 3, *(config.input_size or config.env.image_size)), dtype=torch.uint8)
     return {
         keys.IMAGES: images.to(device),
         keys.QPOS: torch.from_numpy(np.asarray(obs[keys.QPOS], np.float32)).to(device),

@@ -29,11 +29,11 @@ CAMERA_ORDER = ("top", "angle", "left_wrist", "right_wrist")
 
 
 def random_observation(
-    n_cameras: int, image_size: tuple[int, int], device: torch.device | str = "cpu"
+    n_cameras: int, input_size: tuple[int, int], device: torch.device | str = "cpu"
 ) -> dict[str, torch.Tensor]:
     """A batch-1 observation of random pixels and a zero qpos (ALOHA's sizes)."""
     generator = torch.Generator().manual_seed(0)
-    images = torch.randint(0, 256, (1, n_cameras, 3, *image_size), dtype=torch.uint8, generator=generator)
+    images = torch.randint(0, 256, (1, n_cameras, 3, *input_size), dtype=torch.uint8, generator=generator)
     return {keys.IMAGES: images.to(device), keys.QPOS: torch.zeros(1, STATE_SIZE, device=device)}
 
 
@@ -41,7 +41,7 @@ def benchmark_policy(
     name: str,
     *,
     n_cameras: int = 1,
-    image_size: tuple[int, int] = (480, 640),
+    input_size: tuple[int, int] = (480, 640),
     bf16: bool = False,
     act: ACTConfig | None = None,
     ram_mixer: str = "mamba",
@@ -83,7 +83,7 @@ class SpeedSetting:
     paper-size ACT), RAM mixer, timed calls and device."""
 
     cameras: Sequence[int] = (1,)
-    image_size: tuple[int, int] = (480, 640)
+    input_size: tuple[int, int] = (480, 640)
     act: ACTConfig | None = None
     ram_mixer: str = "mamba"
     iterations: int = 10
@@ -96,7 +96,7 @@ class SpeedSetting:
         return benchmark_policy(
             name,
             n_cameras=n_cameras,
-            image_size=self.image_size,
+            input_size=self.input_size,
             bf16=precision == "bf16",
             act=self.act,
             ram_mixer=self.ram_mixer,
@@ -114,7 +114,7 @@ def fps_rows(
     """One row per (cameras, precision, policy): latency, FPS and FLOPs per chunk."""
     rows = []
     for n_cameras in setting.cameras:
-        obs = random_observation(n_cameras, setting.image_size, setting.device)
+        obs = random_observation(n_cameras, setting.input_size, setting.device)
         for precision in precisions:
             for name in policies:
                 policy = setting.policy(name, n_cameras, precision)
@@ -146,7 +146,7 @@ def compiled_rows(
     rows = []
     for n_cameras, precision, name in itertools.product(setting.cameras, precisions, policies):
         torch._dynamo.reset()
-        obs = random_observation(n_cameras, setting.image_size, setting.device)
+        obs = random_observation(n_cameras, setting.input_size, setting.device)
         eager, compiled = (setting.policy(name, n_cameras, precision, flag) for flag in (False, True))
         with torch.inference_mode():
             start = time.perf_counter()

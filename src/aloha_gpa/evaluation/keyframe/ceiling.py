@@ -1,6 +1,6 @@
 """The label ceiling: what a learner that fits the keyframe labels perfectly would do, replayed.
 
-For one demo, the training inputs (``data.keyframe_dataset.keyframe_pairs``) are grouped by the
+For one demo, the training inputs (``data.keyframe.dataset.keyframe_pairs``) are grouped by the
 keyframes reached at the input frame (the episode's keyframe steps at or before it: the ``t``
 channel of the proprio; evaluation's step ``g`` sees the scene after ``g`` keyframes). A learner
 that fits its labels exactly gives each group the loss-optimal prediction of the group's labels:

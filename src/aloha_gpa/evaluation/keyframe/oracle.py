@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from aloha_gpa.data.keyframe.generate import demo_seeds
-from aloha_gpa.evaluation.results import INFO_FILE
+from aloha_gpa.evaluation.results import EVAL_SEED, INFO_FILE
 from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 
@@ -76,7 +76,7 @@ class KeyframeOracleResult:
 
 
 def keyframe_oracle(
-    task: str, episodes: int = 25, seed: int = 1000, show_progress: bool = True
+    task: str, episodes: int = 25, seed: int = EVAL_SEED, show_progress: bool = True
 ) -> KeyframeOracleResult:
     """Replay ``episodes`` scripted demos of ``task`` through the keyframe environment."""
     from aloha_gpa import envs

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from aloha_gpa.data.keyframe.dataset import fuse_point_cloud
 from aloha_gpa.evaluation.journal import EpisodeJournal
-from aloha_gpa.evaluation.results import INFO_FILE
+from aloha_gpa.evaluation.results import EVAL_SEED, INFO_FILE
 from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 from aloha_gpa.models.keyframe.policy import KeyframePolicy, KeyframePrediction
@@ -201,7 +201,7 @@ def evaluate_keyframes(
     *,
     tasks: Sequence[str],
     episodes: int = 25,
-    seed: int = 1000,
+    seed: int = EVAL_SEED,
     logger: KeyframeStepLogger | None = None,
     show_progress: bool = True,
     journal: str | Path | None = None,

@@ -3,7 +3,7 @@
 The paper uses M2T2, a point-cloud grasp network with custom CUDA operators and weights that
 cannot be had here (rvt_discrete.md f.15). This detector works on the same virtual views as the
 policies: from an observation and the instruction it predicts the *next grasp*, the keyframe
-where the gripper next closes (``data.keyframe_dataset.grasp_pairs``): its TCP position (coarse
+where the gripper next closes (``data.keyframe.dataset.grasp_pairs``): its TCP position (coarse
 and fine heatmaps, decoded as the policy's), its rotation bins, and whether a grasp is pending at
 all. The targets come from the demos alone. Its network is the policy's coarse-to-fine pipeline
 with ``rvt2`` bodies and :class:`~aloha_gpa.models.keyframe.heads.GraspHeads`; a GPA policy then

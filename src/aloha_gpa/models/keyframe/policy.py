@@ -25,7 +25,7 @@ collision cross entropies, all weight 1. In training the batch is SE(3)-augmente
 (``augmentation.se3_augment``: the cloud and the label move together). A batch holds ``points``
 (B, N, 3) world metres, ``colors`` (B, N, 3) in [0, 1], ``mask`` (B, N), ``proprio`` (B, 4),
 ``description`` (B strings) and, to train, ``position`` (B, 3), ``quaternion`` (B, 4) wxyz,
-``gripper_open`` (B,) and ``ignore_collisions`` (B,) (see ``data.keyframe_dataset``).
+``gripper_open`` (B,) and ``ignore_collisions`` (B,) (see ``data.keyframe.dataset``).
 """
 
 from __future__ import annotations

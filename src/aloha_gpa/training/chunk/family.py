@@ -43,17 +43,17 @@ class ChunkFamily:
             raise ValueError(
                 f"cameras: {missing} not recorded in {config.data} (has {list(recording.env.cameras)})"
             )
-        chunk, size = config.model.act.chunk_size, config.image_size
+        chunk, size = config.model.act.chunk_size, config.input_size
         if is_lerobot_folder(config.data):  # frames decoded from its videos, held in memory
-            sets = lerobot_demo_sets(config.data, chunk_size=chunk, cameras=tuple(cameras), image_size=size,
+            sets = lerobot_demo_sets(config.data, chunk_size=chunk, cameras=tuple(cameras), input_size=size,
                                      val_fraction=config.val_fraction, seed=config.seed)  # fmt: skip
             return TrainingData(sets.train, sets.val, Normalizer.from_stats(sets.stats))
         train_files, val_files = split_episodes(
             episode_files(config.data, minimum=2), val_fraction=config.val_fraction, seed=config.seed
         )
         return TrainingData(
-            DemoDataset(train_files, chunk_size=chunk, cameras=cameras, image_size=size),
-            DemoDataset(val_files, chunk_size=chunk, cameras=cameras, image_size=size),
+            DemoDataset(train_files, chunk_size=chunk, cameras=cameras, input_size=size),
+            DemoDataset(val_files, chunk_size=chunk, cameras=cameras, input_size=size),
             Normalizer.from_stats(normalization_stats(train_files)),
         )
 
@@ -61,7 +61,7 @@ class ChunkFamily:
         detector = None
         if config.policy.startswith("gpa_"):
             cameras = config.model.act.cameras
-            detector = load_detector(config.grasp_checkpoint, cameras=cameras, image_size=config.image_size)
+            detector = load_detector(config.grasp_checkpoint, cameras=cameras, input_size=config.input_size)
         return build_policy(config.policy, config.model, data.normalizer, detector)
 
     def rebuild(self, config: TrainConfig) -> nn.Module:
@@ -77,6 +77,6 @@ class ChunkFamily:
         return {
             "env": recording.env,
             "cameras": tuple(config.model.act.cameras),
-            "image_size": tuple(config.image_size),
+            "input_size": tuple(config.input_size),
             "data": str(recording.folder),
         }

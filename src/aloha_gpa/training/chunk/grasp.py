@@ -61,8 +61,8 @@ def pretrain_grasp(
     train_files, val_files = split_episodes(
         episode_files(config.data, minimum=2), val_fraction=config.val_fraction, seed=config.seed
     )
-    train_set = GraspDataset(train_files, cameras=cameras, image_size=config.image_size)
-    val_set = GraspDataset(val_files, cameras=cameras, image_size=config.image_size)
+    train_set = GraspDataset(train_files, cameras=cameras, input_size=config.input_size)
+    val_set = GraspDataset(val_files, cameras=cameras, input_size=config.input_size)
     if len(train_set) == 0:
         raise ValueError(
             f"{config.data}: no grasp events in the training episodes (the grippers never close)"
@@ -80,7 +80,7 @@ def pretrain_grasp(
         "grasp": config.to_dict(),
         "recording": recording.to_dict(),
         "cameras": list(cameras),
-        "image_size": list(config.image_size),
+        "input_size": list(config.input_size),
         "n_arms": train_set.n_arms,
         "train_frames": len(train_set),
         "val_frames": len(val_set),
@@ -120,9 +120,9 @@ def _fit_detector(
 
 
 def load_detector(
-    folder: str | os.PathLike | None, *, cameras: tuple[str, ...], image_size: tuple[int, int]
+    folder: str | os.PathLike | None, *, cameras: tuple[str, ...], input_size: tuple[int, int]
 ) -> GraspPoseDetector:
-    """A pretrained detector for a ``gpa_*`` policy that sees ``cameras`` at ``image_size``."""
+    """A pretrained detector for a ``gpa_*`` policy that sees ``cameras`` at ``input_size``."""
     if folder is None:
         raise ValueError(
             "gpa_* policies need a pretrained grasp detector: run `aloha-gpa pretrain-grasp --data DIR` "
@@ -135,12 +135,11 @@ def load_detector(
             f"{folder / DETECTOR_CONFIG}: a Panda keyframe grasp detector; ALOHA's gpa_* policies need "
             "one pretrained on ALOHA demos"
         )
-    if tuple(meta.get("cameras", ())) != tuple(cameras) or tuple(meta.get("image_size", ())) != tuple(
-        image_size
-    ):
+    trained_size = meta.get("input_size", meta.get("image_size", ()))  # (its name before input_size)
+    if tuple(meta.get("cameras", ())) != tuple(cameras) or tuple(trained_size) != tuple(input_size):
         raise CheckpointError(
             f"{folder / DETECTOR_CONFIG}: detector trained on cameras {meta.get('cameras')} at "
-            f"{meta.get('image_size')}, the policy uses {list(cameras)} at {list(image_size)}"
+            f"{trained_size}, the policy uses {list(cameras)} at {list(input_size)}"
         )
     # detectors saved before "n_arms" was recorded are ALOHA's (left, right)
     detector = GraspPoseDetector(len(cameras), n_arms=meta.get("n_arms", len(ARMS)))

@@ -63,6 +63,5 @@ class KeyframeFamily:
             "env": recording.env,
             "tasks": recording.tasks,
             "cameras": tuple(config.model.cameras),
-            "image_size": tuple(recording.env.image_size),
             "data": list(recording.folders),
         }
