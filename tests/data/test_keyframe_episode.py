@@ -112,7 +112,7 @@ def test_metadata_reads_back(recorded):
         assert episode.descriptions == tuple(definition.descriptions(episode.variation))
         assert episode.descriptions and all(isinstance(d, str) and d for d in episode.descriptions)
         assert episode.cameras == ("front", "wrist")
-        expected = ENV.replace(seed=episode.seed, variation=episode.variation).to_dict()
+        expected = ENV.replace(seed=None, variation=None).to_dict()  # the episode's are attributes
         assert episode.env == expected | {
             "render": {"shadows": False, "reflections": True, "multisampling": False, "shadow_size": None}
         }
@@ -232,6 +232,15 @@ def test_resume_rerecords_only_the_missing_file(recorded, copy_of):
     assert kept(manifest) == [True, False]
     assert manifest["seeds_tried"] == 2 and manifest["timings"]["mean_record_s"] > 0
     assert_same_files(recorded[0], copy_of)
+
+
+def test_files_that_held_the_episodes_seed_in_env_are_kept(recorded, copy_of):
+    """Files written before the env attribute dropped the episode's seed and variation still count."""
+    path = copy_of / "episode_1.hdf5"
+    with h5py.File(path, "r+") as file:
+        env = json.loads(file.attrs["env"])
+        file.attrs["env"] = json.dumps(env | {"seed": int(file.attrs["seed"]), "variation": 1})
+    assert kept(record(copy_of)) == [True, True]
 
 
 def test_rerun_removes_stale_temporary_files_and_keeps_everything(recorded, copy_of):

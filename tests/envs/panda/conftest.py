@@ -23,10 +23,9 @@ from aloha_gpa.envs.panda.scripted import ScriptResult, run_script
 
 
 def reset(env, seed: int, variation: int | None):
-    """Reset ``env`` with ``seed`` and ``variation`` (``None``: drawn from the seed), which stays
-    set for later resets; returns the task definition and the physics."""
-    env.task.random.seed(seed)
-    env.task.config = env.task.config.replace(variation=variation)
+    """Reset ``env`` with ``seed`` and ``variation`` (``None``: drawn from the seed); returns the
+    task definition and the physics."""
+    env.task.begin_episode(seed, variation)
     env.reset()
     return env.task.definition, env.physics
 
@@ -69,8 +68,7 @@ def assert_described(env, variation: int, *words: str) -> tuple[str, ...]:
 def run_waypoints(env, seed: int, variation: int, select) -> None:
     """Reset with ``seed`` and ``variation`` and move the arm through ``select(waypoints)`` of the
     task's script with the motion controller (a part of the script, or its waypoints reordered)."""
-    env.task.random.seed(seed)
-    env.task.config = env.task.config.replace(variation=variation)
+    env.task.begin_episode(seed, variation)
     controller = MotionController(env)
     env.reset()
     controller.reset()

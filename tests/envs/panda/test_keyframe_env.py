@@ -269,3 +269,16 @@ def test_variation_option_applies_to_that_reset_only():
     _, again = env.reset(seed=0)
     env.close()
     assert again["variation"] == fresh["variation"]
+
+
+def test_the_task_owns_its_episode_state(blind_env):
+    """reset and run_script start episodes through the task: its config and RNG object stay its own."""
+    task = blind_env.dm_control_env.task
+    config, rng = task.config, task.random
+    blind_env.reset(seed=SEED, options={"variation": 1})
+    assert task.variation == 1
+    run_script(blind_env.dm_control_env, SEED, variation=0)
+    assert task.variation == 0
+    assert task.config is config and task.random is rng
+    with pytest.raises(ValueError, match=r"^variation: expected None or an integer in \[0, 2\), got 5"):
+        task.begin_episode(SEED, 5)

@@ -40,7 +40,7 @@ def test_same_seed_same_scene_and_demo(env, panda) -> None:
 def test_every_variation_builds_and_is_described(env, panda) -> None:
     """Both variations build; their descriptions name their meat."""
     for variation, meat in enumerate(MEATS):
-        env.task.config = env.task.config.replace(variation=variation)
+        env.task.begin_episode(variation=variation)
         env.reset()
         assert env.task.variation == variation
         panda.assert_described(env, variation, meat)

@@ -3,7 +3,9 @@
 Layout (``format`` attribute ``"aloha_gpa/keyframe-episode"``):
 
 - attributes: ``task``, ``variation``, ``seed``, ``success``, ``descriptions`` (JSON list),
-  ``control_hz``, ``env`` (the :class:`~aloha_gpa.envs.EnvConfig` as JSON), ``schema_version``;
+  ``control_hz``, ``env`` (the recording's :class:`~aloha_gpa.envs.EnvConfig` as JSON: cameras,
+  size, look; its ``seed`` and ``variation`` are ``null``, the episode's own are the attributes
+  above; files written before hold them there too), ``schema_version``;
 - ``low_dim/``: the full 20 Hz trajectory, one row per frame: ``joint_positions`` (T, 7),
   ``joint_velocities`` (T, 7), ``tcp_pose`` (T, 7; xyz + wxyz), ``gripper_open`` (T,),
   ``finger_positions`` (T, 2), ``low_dim_state`` (T, 4);

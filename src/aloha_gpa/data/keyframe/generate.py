@@ -205,7 +205,7 @@ def record_episode(config: KeyframeGenerateConfig, index: int) -> RecordedKeyfra
         "success": True,
         "descriptions": list(env.task.definition.descriptions(variation)),
         "control_hz": config.env.control_hz,
-        "env": config.env.replace(seed=run.seed, variation=variation).to_dict(),
+        "env": config.env.to_dict(),  # seed and variation None: the episode's are the attributes
     }
     path = config.out / folders.episode_filename(index)
     compression = None if config.compression == "none" else config.compression
@@ -235,8 +235,8 @@ def _kept(config: KeyframeGenerateConfig, index: int) -> RecordedKeyframeEpisode
         episode = read_keyframe_episode(path)
     except EpisodeFormatError:
         return None
-    expected = config.env.to_dict() | {"seed": episode.seed, "variation": episode.variation}
-    if episode.env != expected or episode.variation != config.variation_of(index):
+    recorded = episode.env | {"seed": None, "variation": None}  # (older files hold the episode's)
+    if recorded != config.env.to_dict() or episode.variation != config.variation_of(index):
         return None
     expected_images = _image_steps(config, len(episode), episode.keyframe_steps.tolist())
     if episode.seed not in config.seeds_of(index) or not np.array_equal(episode.image_steps, expected_images):

@@ -144,11 +144,7 @@ class KeyframeEnv(gymnasium.Env):
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         """Start an episode; ``seed`` seeds the scene, ``options["variation"]`` picks the variation."""
         super().reset(seed=seed)
-        task = self._env.task
-        variation = (options or {}).get("variation", self.config.variation)  # for this episode only
-        task.config = self.config.replace(variation=variation)
-        if seed is not None:
-            task.random.seed(seed)
+        self._env.task.begin_episode(seed, (options or {}).get("variation"))  # for this episode only
         self._env.reset()
         self._controller.reset()
         self._keyframes, self._failure = 0, ""

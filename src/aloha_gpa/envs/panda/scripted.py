@@ -49,14 +49,8 @@ def run_script(
     ``on_reset(time_step)`` sees the first frame, ``on_step(time_step)`` every later one.
     """
     task = env.task
-    task.random.seed(seed)
-    config = task.config
-    if variation is not None:  # for this episode only
-        task.config = config.replace(variation=variation)
-    try:
-        time_step: dm_env.TimeStep = env.reset()
-    finally:
-        task.config = config
+    task.begin_episode(seed, variation)
+    time_step: dm_env.TimeStep = env.reset()
     if on_reset is not None:
         on_reset(time_step)
     controller = MotionController(env, on_step=on_step)

@@ -118,9 +118,10 @@ class PandaTask(base.Task):
 
     Action (8,): target positions of the 7 arm joints and a gripper command (1 open .. 0 closed),
     reached by a linear ramp over the control step (:meth:`PandaPhysics.command`).
-    ``variation`` (``config.variation``, else drawn per episode from the task's RNG) and
-    ``description`` describe the running episode; ``keyframe_index`` (set by the keyframe layer)
-    feeds the time channel of ``low_dim_state``.
+    The task owns its episode state and its RNG (dm_control's rule): :meth:`begin_episode` picks
+    the next episode's seed and variation, and ``variation`` (that choice, else ``config.variation``,
+    else drawn from the task's RNG) and ``description`` describe the running episode.
+    ``keyframe_index`` (set by the keyframe layer) feeds the time channel of ``low_dim_state``.
     """
 
     def __init__(self, config: EnvConfig, definition: TaskDefinition, random: int | None = None) -> None:
@@ -133,6 +134,18 @@ class PandaTask(base.Task):
         self.render_images = True
         self.progress = Progress()
         self._rig: CameraRig | None = None
+        self._next_variation: int | None = None
+
+    def begin_episode(self, seed: int | None = None, variation: int | None = None) -> None:
+        """Choose the next episode (the one ``env.reset()`` starts): ``seed`` reseeds the task's RNG
+        (``None``: it goes on), ``variation`` fixes that episode's variation (``None``: the config's,
+        else drawn). The scripted recording and the keyframe environment both start episodes so."""
+        count = self.definition.variation_count
+        if variation is not None and not 0 <= variation < count:
+            raise ValueError(f"variation: expected None or an integer in [0, {count}), got {variation!r}")
+        if seed is not None:
+            self.random.seed(seed)
+        self._next_variation = variation
 
     def initialize_episode(self, physics: PandaPhysics) -> None:
         physics.data.qpos[physics.arm_qpos_index] = HOME_QPOS
@@ -141,7 +154,8 @@ class PandaTask(base.Task):
         physics.data.qpos[physics.finger_qpos_index] = fingers
         physics.data.ctrl[:7] = HOME_QPOS
         physics.data.ctrl[7:9] = fingers
-        variation = self.config.variation
+        variation = self.config.variation if self._next_variation is None else self._next_variation
+        self._next_variation = None  # for this episode only
         if variation is None:
             variation = int(self.random.randint(self.definition.variation_count))
         self.variation = variation
