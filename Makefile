@@ -30,11 +30,11 @@ test-slow: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -m slow
 
 bench: $(STAMP)
-	cd benchmarks && ../$(BIN)/python env_step.py
+	$(BIN)/python -m benchmarks.env_step
 
 # On a CUDA machine: every GPU path in one run of a few minutes (benchmarks/gpu_check.py).
 gpu-check: $(STAMP)
-	cd benchmarks && ../$(BIN)/python gpu_check.py
+	$(BIN)/python -m benchmarks.gpu_check
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

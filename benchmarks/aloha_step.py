@@ -10,7 +10,7 @@ adds each policy once more under ``torch.compile`` (its compilation is timed on 
 the medians). Prints the medians, each variant's ratio to the first policy's eager step, and the
 projected wall time of the preset's steps; writes ``benchmarks/results/aloha_step.json``.
 
-    python benchmarks/aloha_step.py --data DIR [--policies act gpa_ram] [--compiled]
+    python -m benchmarks.aloha_step --data DIR [--policies act gpa_ram] [--compiled]
         [--rounds 20] [--steps 2]
 """
 
@@ -33,7 +33,7 @@ from aloha_gpa.models.chunk.gpa import GraspPoseDetector
 from aloha_gpa.training.chunk.family import ChunkFamily
 from aloha_gpa.training.config import TrainConfig, make_train_config
 from aloha_gpa.training.trainer import make_optimizer
-from common import machine, today, write_result
+from benchmarks.common import machine, today, write_result
 
 PARTS = ("load", "forward", "backward", "optimiser")
 

@@ -11,8 +11,8 @@ The results file is the table's memory across machines: its rows that the runs u
 cannot rebuild are kept (same plan and seeds), so the matrix can be finished cell by cell in
 sessions whose run folders do not survive; each row says when it was measured.
 
-    python benchmarks/aloha_table.py --root RUNS --next      # the next missing cell, start to end
-    python benchmarks/aloha_table.py --root RUNS [--plan paper|smoke] [--tasks ...] [--rates ...]
+    python -m benchmarks.aloha_table --root RUNS --next      # the next missing cell, start to end
+    python -m benchmarks.aloha_table --root RUNS [--plan paper|smoke] [--tasks ...] [--rates ...]
         [--policies ...] [--seeds ...] [--preset paper] [--jobs 2] [--stage data|...|table]
 
 ``--plan paper`` is the matrix of the paper's table in the order its cells are worth running (see
@@ -33,9 +33,10 @@ from pathlib import Path
 from typing import Any
 
 from aloha_gpa.evaluation import ordering, wilson_interval
+from aloha_gpa.evaluation.results import EVAL_SEED
 from aloha_gpa.files import write_json
 from aloha_gpa.training.config import preset_training
-from common import (
+from benchmarks.common import (
     FP32,
     RESULTS_DIR,
     StageError,
@@ -56,8 +57,6 @@ learning rate (network and trunk). ``short``: half the ``cpu`` preset's 15k step
 learning rate, so that one cell (training and its evaluations) ends within ~150 minutes on two
 cores (``gpa_ram``: 0.75 s a step on the AVX2 EPYC, ``benchmarks/aloha_step.py``). Every cell's
 detector and run train in fp32 (``common.FP32``)."""
-EVAL_SEED = 1000
-"""Episode ``i`` of every evaluation uses seed ``EVAL_SEED + i``: the same for every cell."""
 CLAIMS = (("gpa_ram", "act"), ("gpa_ram", "ram"), ("ram", "act"))
 """The paper's orderings (first > second), judged per setting on the final stage's successes."""
 STRIDE = 32

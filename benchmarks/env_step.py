@@ -4,7 +4,7 @@ For each task: our env with the ``top`` camera at 480x640 and gym-aloha's env (w
 three 480x640 cameras every step), both with the scenes' default rendering and with shadows and
 multisampling off. Prints a table, writes ``benchmarks/results/env_step.json`` and a PNG plot.
 
-    python benchmarks/env_step.py [--steps 40] [--warmup 5]
+    python -m benchmarks.env_step [--steps 40] [--warmup 5]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from aloha_gpa import envs
 from aloha_gpa.envs import RenderConfig
-from common import RESULTS_DIR, machine, write_result
+from benchmarks.common import RESULTS_DIR, machine, write_result
 
 GYM_ALOHA_IDS = {
     "transfer_cube": "gym_aloha/AlohaTransferCube-v0",

@@ -5,7 +5,7 @@ temporary folder from scratch (pool start-up and the scripted search included) a
 demos per minute, the time 50 demos would take at that rate, and the peak resident memory of a
 recording worker. Prints a table, writes ``benchmarks/results/generate.{json,png}``.
 
-    python benchmarks/generate.py [--episodes 4]
+    python -m benchmarks.generate [--episodes 4]
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 
 from aloha_gpa.data.chunk.generate import GenerateConfig, generate
 from aloha_gpa.envs import EnvConfig, RenderConfig
-from common import RESULTS_DIR, machine, write_result
+from benchmarks.common import RESULTS_DIR, machine, write_result
 
 LOOKS = {
     "scene": RenderConfig(shadow_size=None),  # the scene's 4096 shadow map

@@ -20,7 +20,7 @@ A line per check (pass / fail / skip and why), then ``benchmarks/results/gpu_che
 7. ``evaluation``: ``aloha-gpa eval`` of a smoke ``act`` checkpoint, rendering, one environment
    per core (up to four).
 
-    python benchmarks/gpu_check.py [--device cuda|cpu] [--preset paper|smoke] [--root DIR]
+    python -m benchmarks.gpu_check [--device cuda|cpu] [--preset paper|smoke] [--root DIR]
         [--steps 5] [--no-install] [--results DIR]
 
 The script records the few demos it trains on under ``--root`` (a temporary folder by default).
@@ -71,7 +71,7 @@ from aloha_gpa.training import (
 )
 from aloha_gpa.training import train as train_policy
 from aloha_gpa.training.config import preset_model, preset_training
-from common import RESULTS_DIR, machine, today, trained_step
+from benchmarks.common import RESULTS_DIR, machine, today, trained_step
 
 TRAINED = ("act", "gpa_ram", "rvt2", "c2f_ram")
 """The policies trained by the ``training`` check: both families, with and without GPA and Mamba."""

@@ -13,7 +13,7 @@ run under ``--root`` keeps its row of the results file already there (same prese
 episodes and seeds), so the comparison can be finished policy by policy on machines whose run
 folders do not survive; each row says when it was measured.
 
-    python benchmarks/keyframe_compare.py --root RUNS [--demos 20] [--episodes 50]
+    python -m benchmarks.keyframe_compare --root RUNS [--demos 20] [--episodes 50]
         [--policies rvt2 c2f_ram ...] [--preset cpu] [--steps N] [--jobs 2] [--stage data|...|table]
 """
 
@@ -31,11 +31,12 @@ from aloha_gpa.envs import SUITES
 from aloha_gpa.evaluation import ordering
 from aloha_gpa.evaluation.keyframe.offline import offline_metrics_per_task, training_files
 from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
+from aloha_gpa.evaluation.results import EVAL_SEED
 from aloha_gpa.files import write_json
 from aloha_gpa.precision import native_bf16
 from aloha_gpa.training.config import preset_keyframe_model
 from aloha_gpa.training.loading import load_policy
-from common import (
+from benchmarks.common import (
     FP32,
     RESULTS_DIR,
     earlier_results,
@@ -52,8 +53,6 @@ from common import (
 TASKS = SUITES["panda"].tasks
 POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
 STAGES = ("data", "grasp", "train", "eval", "offline", "fps", "table")
-EVAL_SEED = 1000
-"""Episode ``i`` of a task uses seed ``EVAL_SEED + i``; the demos use seeds from 0."""
 PROTOCOL = 2
 """What the policy rows measure, raised whenever the labels, the tasks or the networks change it, so
 rows of another protocol are not kept beside new ones. 1: every input paired with every later

@@ -16,7 +16,7 @@ count, stamped with the machine, the date, the commit measured and the training 
 
 Every stage resumes: the recording and the run continue where they stopped.
 
-    python benchmarks/keyframe_overfit.py --root RUNS [--task meat_off_grill] [--policy rvt2]
+    python -m benchmarks.keyframe_overfit --root RUNS [--task meat_off_grill] [--policy rvt2]
         [--demos 10] [--steps 3000] [--episodes 25] [--view-resolution 96] [--lr 1e-3]
 
 ``--view-resolution`` and ``--lr`` make it a probe of the preset: the run folder and the row name
@@ -37,12 +37,13 @@ from aloha_gpa.data.keyframe.episode import read_keyframe_episode
 from aloha_gpa.envs import SUITES
 from aloha_gpa.evaluation.keyframe.offline import offline_metrics, training_files
 from aloha_gpa.evaluation.keyframe.rollout import evaluate_keyframes, run_episode
+from aloha_gpa.evaluation.results import EVAL_SEED
 from aloha_gpa.evaluation.stats import success_rate
 from aloha_gpa.files import write_json
 from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.training.loading import load_policy
 from aloha_gpa.training.trainer import load_run_config
-from common import (
+from benchmarks.common import (
     FP32,
     RESULTS_DIR,
     code_commit,
@@ -55,7 +56,7 @@ from common import (
     today,
     trained_step,
 )
-from keyframe_compare import EVAL_SEED, read_curve
+from benchmarks.keyframe_compare import read_curve
 
 
 def record(root: Path, task: str, demos: int) -> None:

@@ -8,7 +8,7 @@ optimiser; loading a batch (the dataset items and their collation, what the trai
 process does with ``loader_workers`` 0) is timed on its own. Prints the medians and the projected
 wall time of the preset's steps, and writes ``benchmarks/results/keyframe_step.json``.
 
-    python benchmarks/keyframe_step.py --data DIR [--policies rvt2 ...] [--rounds 3] [--steps 10]
+    python -m benchmarks.keyframe_step --data DIR [--policies rvt2 ...] [--rounds 3] [--steps 10]
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from aloha_gpa.models.keyframe.grasp import KeyframeGraspDetector, detector_conf
 from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES, KeyframePolicy, is_gpa
 from aloha_gpa.training.config import TrainConfig, make_keyframe_train_config
 from aloha_gpa.training.trainer import make_optimizer
-from common import machine, today, write_result
+from benchmarks.common import machine, today, write_result
 
 
 def build(policy: str, data: Path, preset: str) -> tuple[KeyframePolicy, torch.optim.Optimizer, TrainConfig]:

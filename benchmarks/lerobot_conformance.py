@@ -2,7 +2,7 @@
 
 Run with the interpreter of ``benchmarks/lerobot_venv.sh`` (lerobot beside this project):
 
-    .venv-lerobot/bin/python benchmarks/lerobot_conformance.py [--data DIR] [--root R]
+    .venv-lerobot/bin/python -m benchmarks.lerobot_conformance [--data DIR] [--root R]
 
 1. records two scripted demos (``--data`` takes an existing ALOHA recording instead) and exports
    them with ``aloha-gpa export-lerobot``'s function;
@@ -52,7 +52,7 @@ from aloha_gpa.data.chunk.recordings import episode_files
 from aloha_gpa.data.lerobot.export import export_lerobot
 from aloha_gpa.envs import EnvConfig
 from aloha_gpa.envs.registration import GYM_IDS
-from common import machine, write_result
+from benchmarks.common import machine, write_result
 
 IMAGE_TOLERANCE = 12 / 255
 """Mean absolute pixel error (in [0, 1]) allowed between a decoded frame and the recorded one:

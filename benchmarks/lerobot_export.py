@@ -7,7 +7,7 @@ says those episodes took), the output's size against the exported HDF5 files', a
 resident memory of the exporter and of its ffmpeg encoder. Targets: export time <= recording time,
 size <= a third of the HDF5's, memory flat in the episode count.
 
-    python benchmarks/lerobot_export.py --root RUNS [--episodes 50]
+    python -m benchmarks.lerobot_export --root RUNS [--episodes 50]
 
 Writes ``benchmarks/results/lerobot_export.json``.
 """
@@ -25,7 +25,7 @@ from aloha_gpa.data.chunk.generate import GenerateConfig, generate
 from aloha_gpa.data.chunk.recordings import episode_files
 from aloha_gpa.data.folders import MANIFEST
 from aloha_gpa.envs import EnvConfig
-from common import machine, run_main, write_result
+from benchmarks.common import machine, run_main, write_result
 
 EXPORT_PROCESS = """
 import json, resource, sys, time

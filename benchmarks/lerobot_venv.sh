@@ -31,4 +31,4 @@ PIP=("$VENV/bin/python" -m pip install --quiet)
 "${PIP[@]}" "datasets>=4,<5" "huggingface-hub>=0.34.2,<0.36" "av>=15,<16" "$TORCHCODEC" \
     jsonlines draccus==0.10.0 deepdiff termcolor pyserial
 "$VENV/bin/python" -c 'import lerobot.scripts.lerobot_eval, torchcodec, aloha_gpa' \
-    && echo "ready: $VENV/bin/python benchmarks/lerobot_conformance.py"
+    && echo "ready: $VENV/bin/python -m benchmarks.lerobot_conformance"

@@ -17,7 +17,7 @@ Prints a table, writes ``benchmarks/results/panda_suite.json`` and ``panda_suite
 carries the machine and date it was measured on; a run of some ``--tasks`` replaces their rows and
 keeps the other tasks' rows of the committed file.
 
-    python benchmarks/panda_suite.py [--seeds 100] [--oracle-episodes 25] [--record-episodes 20]
+    python -m benchmarks.panda_suite [--seeds 100] [--oracle-episodes 25] [--record-episodes 20]
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from aloha_gpa.evaluation.keyframe.ceiling import ScriptTimeline, ceiling_replay
 from aloha_gpa.evaluation.keyframe.oracle import keyframe_oracle
 from aloha_gpa.models.keyframe.policy import keyframe_config
 from aloha_gpa.training.config import preset_keyframe_model
-from common import RESULTS_DIR, earlier_results, machine, merge_rows, today, write_result
+from benchmarks.common import RESULTS_DIR, earlier_results, machine, merge_rows, today, write_result
 
 PANDA = envs.SUITES["panda"]
 

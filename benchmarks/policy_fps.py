@@ -10,18 +10,16 @@ chunk per call, encoder-only latency against token count, and FLOPs against the 
    are timed in turns, and the plot's log-log axes show the slopes
    (attention's quadratic term against the scans' linear one) and where they cross.
 3. This machine's measured matmul peak (2048^3, fp32 and bf16) and each policy's achieved rate.
-4. The keyframe policies ``rvt2`` and ``c2f_ram``: one keyframe prediction (both renders, both
-   stages, both decodes, the heads) at the ``paper`` and ``cpu`` presets, fp32 and bf16, batch 1.
-5. The four policies eager against compiled (``InferenceConfig(compile=True)``: torch.compile with
+4. The four policies eager against compiled (``InferenceConfig(compile=True)``: torch.compile with
    frozen weights), bf16, the same weights timed in turns, with the compile time.
 
 Prints tables; writes ``benchmarks/results/policy_fps.json`` and ``policy_fps.png``. ``--sections``
 measures only some sections and keeps the others of the existing JSON (each section records
-when it was measured).
+when it was measured). The keyframe policies' latency is the keyframe comparison's
+(``keyframe_compare.py --stage fps``), beside their success rates.
 
-    python benchmarks/policy_fps.py [--iterations 10] [--threads 2] [--n-cameras 1 4]
-        [--tokens 300 600 1200 2400 4800 9600] [--keyframe-presets paper cpu]
-        [--sections policies encoders keyframe_policies compiled]
+    python -m benchmarks.policy_fps [--iterations 10] [--threads 2] [--n-cameras 1 4]
+        [--tokens 300 600 1200 2400 4800 9600] [--sections policies encoders compiled]
 """
 
 from __future__ import annotations
@@ -40,13 +38,12 @@ from aloha_gpa.evaluation.chunk.speed import (
     fps_rows,
     random_observation,
 )
-from aloha_gpa.evaluation.keyframe.speed import keyframe_fps_rows
 from aloha_gpa.evaluation.timing import Latency, interleaved_latencies, matmul_peak
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.bf16_weights import Bf16Weights
 from aloha_gpa.models.ram import RAMEncoder
 from aloha_gpa.models.transformer import TransformerEncoder
-from common import RESULTS_DIR, machine, write_result
+from benchmarks.common import RESULTS_DIR, machine, write_result
 
 D_MODEL, LAYERS, HEADS, FFN, TOKENS_PER_VIEW = 512, 4, 8, 3200, 300
 
@@ -102,7 +99,6 @@ def plot(
     policy_rows: list[dict],
     encoder_rows: list[dict],
     path,
-    keyframe_rows: list[dict] | None = None,
     compiled: list[dict] | None = None,
 ) -> None:
     import matplotlib
@@ -110,8 +106,7 @@ def plot(
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    panels = 3 if keyframe_rows else 2
-    figure, axes = plt.subplots(1, panels, figsize=(6 * panels, 4.8))
+    figure, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     left = axes[0]
     for index, kind in enumerate(sorted({r["encoder"] for r in encoder_rows})):
         for precision, style in (("fp32", "-o"), ("bf16", "--s")):
@@ -131,9 +126,6 @@ def plot(
     ]
     _grouped_bars(axes[1], policy_rows + compiled_bars, lambda r: f"{r['policy']}, {r['cameras']} cam",
                   "select_action with a fresh chunk, 480x640", "policy, cameras")  # fmt: skip
-    if keyframe_rows:
-        _grouped_bars(axes[2], keyframe_rows, lambda r: f"{r['policy']} ({r['preset']})",
-                      "one keyframe prediction", "keyframe policy (preset)")  # fmt: skip
     figure.tight_layout()
     figure.savefig(path, dpi=110)
 
@@ -187,7 +179,7 @@ def encoder_sweep(token_counts: list[int], iterations: int) -> list[dict]:
     return rows
 
 
-SECTIONS = ("policies", "encoders", "keyframe_policies", "compiled")
+SECTIONS = ("policies", "encoders", "compiled")
 
 
 def compiled_section(args: argparse.Namespace, peaks: dict[str, float]) -> list[dict]:
@@ -208,9 +200,6 @@ def measure(section: str, args: argparse.Namespace, peaks: dict[str, float]) -> 
         return policy_latency_rows(args, peaks)
     if section == "encoders":
         return encoder_sweep(args.tokens, max(3, args.iterations // 2))
-    if section == "keyframe_policies":
-        iterations = max(3, args.iterations // 2)
-        return keyframe_fps_rows(("rvt2", "c2f_ram"), presets=args.keyframe_presets, iterations=iterations)
     return compiled_section(args, peaks)
 
 
@@ -219,7 +208,6 @@ def draw(payload: dict) -> None:
         payload["policies"],
         payload["encoders"],
         RESULTS_DIR / "policy_fps.png",
-        payload.get("keyframe_policies"),
         payload.get("compiled"),
     )
     print(f"wrote {RESULTS_DIR / 'policy_fps.png'}")
@@ -231,7 +219,6 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--n-cameras", type=int, nargs="+", default=[1, 4])
     parser.add_argument("--tokens", type=int, nargs="+", default=[300, 600, 1200, 2400, 4800, 9600])
-    parser.add_argument("--keyframe-presets", nargs="*", default=["paper", "cpu"])
     parser.add_argument(
         "--sections", nargs="+", choices=SECTIONS, default=list(SECTIONS),
         help="measure only these; the others are kept from the existing policy_fps.json",

@@ -8,7 +8,7 @@ two recording workers of a 2-core machine does) and the PSNR of the frames again
 own (over all frames, and the worst frame). Prints a table, writes
 ``benchmarks/results/render_look.{json,png}``.
 
-    python benchmarks/render_look.py [--every 40] [--repeats 3]
+    python -m benchmarks.render_look [--every 40] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 from aloha_gpa import envs
 from aloha_gpa.data.chunk.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig, RenderConfig
-from common import RESULTS_DIR, machine, write_result
+from benchmarks.common import RESULTS_DIR, machine, write_result
 
 REFERENCE = "scene (4096)"
 """The look every other is compared with: the scene's own shadow map."""

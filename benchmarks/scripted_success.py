@@ -4,7 +4,7 @@ For seeds 0..N-1 (no retries): the scripted policy in the ee scene, then its joi
 (what gets recorded). Physics only, no rendering. Prints a table and writes
 ``benchmarks/results/scripted_success.json``.
 
-    python benchmarks/scripted_success.py [--episodes 50]
+    python -m benchmarks.scripted_success [--episodes 50]
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import time
 from aloha_gpa import envs
 from aloha_gpa.data.chunk.generate import rollout_scripted
 from aloha_gpa.envs import EnvConfig
-from common import machine, write_result
+from benchmarks.common import machine, write_result
 
 ALOHA = envs.SUITES["aloha"]
 

@@ -2,15 +2,11 @@
 
 import argparse
 import json
-import sys
 from collections import Counter
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import aloha_table
+from benchmarks import aloha_table
 
 PLAN = aloha_table.Plan(
     "test",

@@ -1,12 +1,9 @@
 """``benchmarks/common.py``: what every results row says about the machine it was measured on, and how
 jobs share the cores."""
 
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import common
+from benchmarks import common
 
 
 def test_the_machine_names_its_arithmetic(monkeypatch, tmp_path):

@@ -3,13 +3,10 @@ why it skips the others; a broken or software-rendered path is reported as a fai
 
 import json
 import sys
-from pathlib import Path
 
 import pytest
+from benchmarks import gpu_check
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import gpu_check
 from aloha_gpa.models import mamba, mamba2
 
 EXPECTED = {

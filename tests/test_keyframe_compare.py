@@ -2,15 +2,10 @@
 
 import argparse
 import json
-import sys
-from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import keyframe_compare
-from test_aloha_table import fake_run
+from benchmarks import keyframe_compare
+from tests.test_aloha_table import fake_run
 
 
 def test_a_run_short_of_its_budget_is_not_evaluated(tmp_path, monkeypatch):

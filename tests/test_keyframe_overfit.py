@@ -2,12 +2,9 @@
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import keyframe_overfit
+from benchmarks import keyframe_overfit
 
 
 def test_a_probe_names_its_run_by_what_it_changes():
@@ -20,7 +17,7 @@ def test_a_probe_names_its_run_by_what_it_changes():
 def test_rows_name_the_commit_they_measured() -> None:
     import subprocess
 
-    import common
+    from benchmarks import common
 
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
     assert common.code_commit() == (head.stdout.strip() or None)

@@ -1,11 +1,6 @@
 """``benchmarks/panda_suite.py``: the per-task columns of one seed, label ceilings included."""
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import panda_suite
+from benchmarks import panda_suite
 
 
 def test_one_seed_gives_every_scripted_column():
