@@ -10,7 +10,7 @@
 #
 # On the machine, from the repository root:
 #   mkdir -p /tmp/site && tar -xJf .offline/site.tar.xz -C /tmp/site
-#   export PYTHONPATH=/tmp/site:$PWD/src && cd benchmarks && python3 gpu_check.py
+#   export PYTHONPATH=/tmp/site:$PWD/src && python3 -m benchmarks.gpu_check
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-.offline/site.tar.xz}"
