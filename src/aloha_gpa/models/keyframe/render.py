@@ -109,11 +109,6 @@ def project_to_pixels(
     return (screen + 1) * resolution / 2 - 0.5
 
 
-def pixels_to_screen(pixels: Tensor, resolution: int = RESOLUTION) -> Tensor:
-    """Invert the pixel map: continuous (row, col) -> (s_row, s_col) in [-1, 1]."""
-    return (pixels + 0.5) * 2 / resolution - 1
-
-
 def pixel_centres(resolution: int, device: torch.device | None = None) -> Tensor:
     """The cube coordinates (resolution,) of the pixel centres: linspace(-1 + 1/res, 1 - 1/res)."""
     return torch.linspace(-1 + 1 / resolution, 1 - 1 / resolution, resolution, device=device)

@@ -150,8 +150,3 @@ def load_detector(
             f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
         )
     return detector
-
-
-def detector_errors(folder: str | os.PathLike) -> dict[str, float]:
-    """The validation errors recorded with a pretrained detector."""
-    return dict(read_json(Path(folder) / DETECTOR_CONFIG)["validation"])
