@@ -46,7 +46,7 @@ def test_summary_counts_every_stage_reached_with_wilson_intervals():
     assert lift["stage"] == 2 and lift["rate"] == pytest.approx(0.6)
     assert lift["ci95"] == pytest.approx(list(wilson_interval(3, 5)))
     transfer = summary["stages"]["transfer"]
-    assert summary["success"] == {k: transfer[k] for k in ("successes", "rate", "ci95")}
+    assert summary["success"] == {k: transfer[k] for k in ("successes", "episodes", "rate", "ci95")}
     assert (summary["success"]["successes"], summary["success"]["rate"]) == (2, 0.4)
     assert summary["strict_success"]["successes"] == 1
     assert summary["strict_success"]["ci95"] == pytest.approx(list(wilson_interval(1, 5)))

@@ -9,9 +9,8 @@ from typing import Any
 import numpy as np
 
 from aloha_gpa.evaluation.chunk.config import EvalConfig
-from aloha_gpa.evaluation.results import INFO_FILE
-from aloha_gpa.evaluation.stats import wilson_interval
-from aloha_gpa.files import write_json
+from aloha_gpa.evaluation.results import rate_line, write_info
+from aloha_gpa.evaluation.stats import success_rate
 
 
 @dataclass(frozen=True)
@@ -47,11 +46,6 @@ class EpisodeRecord:
         return fields
 
 
-def _rate(successes: int, n: int) -> dict[str, Any]:
-    low, high = wilson_interval(successes, n)
-    return {"successes": successes, "rate": successes / n, "ci95": [low, high]}
-
-
 @dataclass
 class EvalResult:
     """The configuration of an evaluation and one record per episode, in seed order."""
@@ -68,7 +62,7 @@ class EvalResult:
             stage.name: {
                 "stage": stage.number,
                 "description": stage.description,
-                **_rate(sum(e.max_stage >= stage.number for e in self.episodes), n),
+                **success_rate(sum(e.max_stage >= stage.number for e in self.episodes), n),
             }
             for stage in env.suite.stages[env.task]
         }
@@ -78,15 +72,13 @@ class EvalResult:
             "physics": env.physics,
             "episodes": n,
             "stages": stages,
-            "success": _rate(sum(e.success for e in self.episodes), n),
-            "strict_success": _rate(sum(e.strict_success for e in self.episodes), n),
+            "success": success_rate(sum(e.success for e in self.episodes), n),
+            "strict_success": success_rate(sum(e.strict_success for e in self.episodes), n),
             "mean_return": float(np.mean([e.return_ for e in self.episodes])),
         }
 
     def write(self, folder: Path) -> Path:
         """Write ``eval_info.json`` (config, summary, episodes) atomically; returns its path."""
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
         env = self.config.env
         last_stage = env.suite.max_stage(env.task)
         payload = {
@@ -94,7 +86,7 @@ class EvalResult:
             "summary": self.summary(),
             "episodes": [e.to_dict(last_stage) for e in self.episodes],
         }
-        return write_json(folder / INFO_FILE, payload)
+        return write_info(folder, payload)
 
     def format_table(self) -> str:
         """The per-stage, success and strict-success rates with their intervals, as text."""
@@ -112,10 +104,7 @@ class EvalResult:
         ]
         rows = [(f"{s['stage']} {name}", s) for name, s in summary["stages"].items()]
         rows.append(("strict success", summary["strict_success"]))
-        for label, rate in rows:
-            low, high = rate["ci95"]
-            count = f"{rate['successes']}/{n}"
-            lines.append(f"{label:<16} {count:>9} {rate['rate']:>7.1%}  [{low:6.1%}, {high:6.1%}]")
+        lines += [rate_line(label, rate, 16) for label, rate in rows]
         lines.append(
             f"mean return {summary['mean_return']:.1f} (sum of stages over {self.episodes[0].steps} steps)"
         )

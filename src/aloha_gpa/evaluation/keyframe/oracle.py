@@ -17,9 +17,8 @@ import numpy as np
 from tqdm import tqdm
 
 from aloha_gpa.data.keyframe.generate import demo_seeds
-from aloha_gpa.evaluation.results import EVAL_SEED, INFO_FILE
+from aloha_gpa.evaluation.results import EVAL_SEED, write_info
 from aloha_gpa.evaluation.stats import success_rate
-from aloha_gpa.files import write_json
 
 
 @dataclass(frozen=True)
@@ -57,8 +56,7 @@ class KeyframeOracleResult:
             "summary": self.summary(),
             "episodes": [asdict(r) for r in self.records],
         }
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        return write_json(Path(folder) / INFO_FILE, payload)
+        return write_info(folder, payload)
 
     def format_table(self) -> str:
         summary = self.summary()

@@ -24,9 +24,8 @@ from tqdm import tqdm
 
 from aloha_gpa.data.keyframe.dataset import fuse_point_cloud
 from aloha_gpa.evaluation.journal import EpisodeJournal
-from aloha_gpa.evaluation.results import EVAL_SEED, INFO_FILE
+from aloha_gpa.evaluation.results import EVAL_SEED, rate_line, write_info
 from aloha_gpa.evaluation.stats import success_rate
-from aloha_gpa.files import write_json
 from aloha_gpa.models.keyframe.policy import KeyframePolicy, KeyframePrediction
 
 
@@ -85,17 +84,13 @@ class KeyframeEvalResult:
             "summary": self.summary(),
             "episodes": [asdict(record) for record in self.records],
         }
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        return write_json(Path(folder) / INFO_FILE, payload)
+        return write_info(folder, payload)
 
     def format_table(self) -> str:
         summary = self.summary()
         lines = [f"{self.policy} ({self.checkpoint}), first seed {self.first_seed}"]
         lines.append(f"{'task':<30} {'success':>9} {'rate':>7}  95% interval")
-        for task, rate in summary["tasks"].items():
-            low, high = rate["ci95"]
-            count = f"{rate['successes']}/{rate['episodes']}"
-            lines.append(f"{task:<30} {count:>9} {rate['rate']:>7.1%}  [{low:6.1%}, {high:6.1%}]")
+        lines += [rate_line(task, rate, 30) for task, rate in summary["tasks"].items()]
         pooled = summary["pooled"]
         low, high = pooled["ci95"]
         lines.append(
