@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from aloha_gpa.cli.argtypes import size_text
+from aloha_gpa.cli.scope import ALOHA_TASKS, CHUNK
 from aloha_gpa.data import folders
 from aloha_gpa.envs import SUITES, EnvConfig, RenderConfig
 from aloha_gpa.models import POLICY_NAMES
@@ -34,6 +35,8 @@ class ChunkCommands:
 
     name = "chunk"
     policies = POLICY_NAMES
+    owners = frozenset({CHUNK, ALOHA_TASKS})
+    """The scoped flags this family takes (:mod:`aloha_gpa.cli.scope`)."""
 
     def train_config(self, args: argparse.Namespace) -> TrainConfig:
         """The run's configuration from ``train``'s arguments; pretrains the detector if asked."""

@@ -124,6 +124,5 @@ def _run_eval(args: argparse.Namespace) -> None:
         families.of_task(args.task).oracle(args)
         return
     family = families.of_checkpoint(args.checkpoint)
-    allowed = {CHUNK, ALOHA_TASKS} if family.name == "chunk" else {KEYFRAME}
-    args.scope.reject_others(args, allowed, f"{args.checkpoint} holds a {family.name} policy")
+    args.scope.reject_others(args, family.owners, f"{args.checkpoint} holds a {family.name} policy")
     family.evaluate(args)

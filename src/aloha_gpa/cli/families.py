@@ -14,7 +14,7 @@ from typing import Protocol
 
 from aloha_gpa.cli.chunk import ChunkCommands
 from aloha_gpa.cli.keyframe import KeyframeCommands
-from aloha_gpa.cli.scope import OWNER_OF_FAMILY, FlagScope
+from aloha_gpa.cli.scope import FlagScope
 from aloha_gpa.envs import EnvConfig, suite_of
 from aloha_gpa.training.config import TrainConfig
 
@@ -24,6 +24,7 @@ class CommandFamily(Protocol):
 
     name: str
     policies: tuple[str, ...]
+    owners: frozenset[str]
 
     def train_config(self, args: argparse.Namespace) -> TrainConfig: ...
     def pretrain_grasp(self, args: argparse.Namespace) -> None: ...
@@ -82,4 +83,4 @@ def reject_other_family(
     scope: FlagScope, args: argparse.Namespace, family: CommandFamily, subject: str
 ) -> None:
     """A one-line error for a flag of the other family: ``subject`` names what decided the family."""
-    scope.reject_others(args, {OWNER_OF_FAMILY[family.name]}, f"{subject} is for {family.name} policies")
+    scope.reject_others(args, family.owners, f"{subject} is for {family.name} policies")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from aloha_gpa.cli.scope import KEYFRAME
 from aloha_gpa.data import folders
 from aloha_gpa.envs import SUITES, EnvConfig
 from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
@@ -44,6 +45,8 @@ class KeyframeCommands:
 
     name = "keyframe"
     policies = KEYFRAME_POLICY_NAMES
+    owners = frozenset({KEYFRAME})
+    """The scoped flags this family takes (:mod:`aloha_gpa.cli.scope`)."""
 
     def train_config(self, args: argparse.Namespace) -> TrainConfig:
         """The run's configuration from ``train``'s arguments; pretrains the detector if asked."""

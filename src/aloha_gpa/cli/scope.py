@@ -17,7 +17,6 @@ CHUNK = "chunk policies"
 KEYFRAME = "keyframe policies"
 ALOHA_TASKS = "ALOHA tasks"
 PANDA_TASKS = "Panda tasks"
-OWNER_OF_FAMILY = {"chunk": CHUNK, "keyframe": KEYFRAME}
 OWNER_OF_SUITE = {"aloha": ALOHA_TASKS, "panda": PANDA_TASKS}
 
 

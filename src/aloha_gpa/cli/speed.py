@@ -7,7 +7,7 @@ import argparse
 from aloha_gpa.cli import families
 from aloha_gpa.cli.argtypes import HelpFormatter, height_by_width, size_text
 from aloha_gpa.cli.chunk import PAPER_INPUT_SIZE
-from aloha_gpa.cli.scope import CHUNK, OWNER_OF_FAMILY, FlagScope
+from aloha_gpa.cli.scope import CHUNK, FlagScope
 from aloha_gpa.models import POLICY_NAMES
 from aloha_gpa.models.keyframe.policy import KEYFRAME_POLICY_NAMES
 from aloha_gpa.models.ram import MIXERS
@@ -79,7 +79,7 @@ def _run_fps(args: argparse.Namespace) -> None:
     chosen = {family.name: [] for family in families.FAMILIES.values()}
     for name in args.policies:
         chosen[families.of_policy(name, "--policies").name].append(name)
-    present = {OWNER_OF_FAMILY[name] for name, policies in chosen.items() if policies}
+    present = set().union(*(families.FAMILIES[name].owners for name, policies in chosen.items() if policies))
     args.scope.reject_others(args, present, f"--policies {' '.join(args.policies)} has none")
     args.ram_mixer = args.ram_mixer or MIXERS[0]
     if args.threads is not None:
