@@ -1,4 +1,4 @@
-"""The compiled Panda scene: joints, actuators, the PANDA.md fixes, the cameras and the table."""
+"""The compiled Panda scene: joints, actuators, the asset's fixes (docs/panda.md), cameras, table."""
 
 import importlib.util
 
@@ -104,7 +104,7 @@ def test_end_effector_site_is_hidden(model):
 
 
 def test_elliptic_cones_and_impratio_10(model):
-    """PANDA.md's grasp settings: elliptic friction cones with impratio 10."""
+    """The grasp settings (docs/panda.md, Scene): elliptic friction cones with impratio 10."""
     assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     assert model.opt.impratio == 10.0
 

@@ -48,7 +48,8 @@ CAMERA_POSES = {
     "left_shoulder": ((-0.175, 0.20, 1.98), (0.42, -0.07, -0.91), 40.0),
     "right_shoulder": ((-0.175, -0.20, 1.98), (0.42, 0.07, -0.91), 40.0),
 }
-"""RLBench's fixed cameras (rvt_discrete.md b.6): position, optical axis, fovy (degrees)."""
+"""RLBench's fixed cameras as its observations record them (docs/panda.md, Scene): position, optical
+axis, fovy (degrees)."""
 WRIST_CAMERA = ((0.0, -0.06, 0.11), 60.0)
 """The wrist camera on link 7: position in link 7's frame (beside the hand), fovy (degrees)."""
 

@@ -1,7 +1,8 @@
 """Forward and inverse kinematics of the Panda's TCP site, on a scratch ``MjData``.
 
-IK is damped least squares on ``mj_jacSite`` with a null-space pull towards a posture (PANDA.md:
-sub-0.1 mm in about 5 iterations, no dependency). It never touches the simulation's own data.
+IK is damped least squares on ``mj_jacSite`` with a null-space pull towards a posture (sub-0.1 mm
+in about 5 iterations, no dependency; docs/panda.md, Motion and keyframes). It never touches the
+simulation's own data.
 """
 
 from __future__ import annotations

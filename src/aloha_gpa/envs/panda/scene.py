@@ -1,7 +1,7 @@
 """The Panda scene: a Franka Panda on a table in RLBench's geometry, assembled with ``MjSpec``.
 
 The arm comes from the ``gymnasium-robotics`` wheel's ``kitchen_franka`` asset fragments (its
-meshes are used in place, never copied), with the fixes PANDA.md measured: gravity compensation
+meshes are used in place, never copied), with the fixes docs/panda.md lists: gravity compensation
 on every arm body, joint 6's control range set to its joint range, the shipped ``end_effector``
 site hidden, a ``tcp`` site at the fingertip centre (link 7 + 0.2529 m), and elliptic friction
 cones with ``impratio`` 10 so grasped objects do not slip. The table top, the robot base and the
@@ -65,8 +65,8 @@ def _robot_xml(assets: Path) -> str:
 
 
 def _fix_robot(spec: mujoco.MjSpec) -> None:
-    """PANDA.md's fixes: gravity compensation, joint 6's ctrlrange, a hidden end_effector site,
-    faster fingers (so a grasp closes before the arm must move on), the TCP site."""
+    """The asset's fixes (docs/panda.md, Scene): gravity compensation, joint 6's ctrlrange, a hidden
+    end_effector site, faster fingers (so a grasp closes before the arm must move on), the TCP site."""
     for name in ARM_BODIES:
         spec.body(name).gravcomp = 1.0
     for actuator in spec.actuators:

@@ -1,7 +1,7 @@
 """The keyframe grasp-pose detector of GPA (paper III-D, keyframe variant).
 
 The paper uses M2T2, a point-cloud grasp network with custom CUDA operators and weights that
-cannot be had here (rvt_discrete.md f.15). This detector works on the same virtual views as the
+cannot be had here (docs/keyframe.md, GPA for keyframes). This detector works on the same virtual views as the
 policies: from an observation and the instruction it predicts the *next grasp*, the keyframe
 where the gripper next closes (``data.keyframe.dataset.grasp_pairs``): its TCP position (coarse
 and fine heatmaps, decoded as the policy's), its rotation bins, and whether a grasp is pending at

@@ -1,6 +1,6 @@
 """The coarse-to-fine keyframe policy (RVT-2's pipeline), with an ``rvt2`` or ``c2f_ram`` stage body.
 
-One prediction (rvt_discrete.md a.4-a.7):
+One prediction (RVT-2's ``rvt/mvt/mvt.py`` and ``mvt_single.py``; docs/keyframe.md):
 
 1. the fused cloud is cropped to the bounds and placed in the unit cube, and rendered into the
    top / front / right views (10 channels);
