@@ -12,6 +12,9 @@ from __future__ import annotations
 import importlib.util
 import re
 import shlex
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,6 +49,8 @@ def workspace(tmp_path_factory):
     assert main([*train, "--preset", "smoke", "--steps", "2", "--out", str(root / "runs" / "act")]) == 0
     panda = ["generate", "--task", "open_drawer", "--episodes", "1", "--cameras", "front"]
     assert main([*panda, "--image-size", "64x64", "--out", str(root / "data" / "open_drawer")]) == 0
+    (root / "my_tasks").mkdir()  # docs/extending.md's own task, the test suite's toy task
+    shutil.copy(ROOT / "tests" / "envs" / "panda" / "toy_task.py", root / "my_tasks" / "touch_marker.py")
     return root
 
 
@@ -65,10 +70,22 @@ CHECKS = {"README.md#0": check_aloha_example, "README.md#1": check_panda_example
 """What a block must have shown, beyond running, by block id."""
 
 
+def run_apart(code: str, folder: Path) -> str:
+    """A block that changes the library's registries (``register_task``) runs in its own process."""
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=folder, capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
 @pytest.mark.parametrize("block", blocks("python"), ids=block_id)
 def test_python_blocks_run(block, workspace, monkeypatch):
     monkeypatch.chdir(workspace)
     page, _, code = block
+    if "register_task(" in code:
+        assert run_apart(code, workspace).splitlines()[-1] == "True"  # the added task's demo replays
+        return
     namespace: dict = {}
     exec(compile(code, page, "exec"), namespace)
     CHECKS.get(block_id(block), lambda namespace: None)(namespace)

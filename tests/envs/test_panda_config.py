@@ -95,3 +95,17 @@ def test_importing_the_package_loads_no_panda_scene():
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == []
+
+
+def test_register_task_refuses_what_it_cannot_add():
+    """A taken name, a definition that is not module:Class, no variations: one-line errors, no change."""
+    from aloha_gpa.envs.panda import register_task
+
+    tasks = SUITES["panda"].tasks
+    with pytest.raises(ValueError, match=r"^register_task: a task named 'insertion' exists already$"):
+        register_task("insertion", "pkg.mod:Task", variations=1, success="done")
+    with pytest.raises(ValueError, match=r"^definition: expected 'module:Class', got 'pkg.Task'$"):
+        register_task("new_task", "pkg.Task", variations=1, success="done")
+    with pytest.raises(ValueError, match=r"^variations: expected an integer >= 1, got 0$"):
+        register_task("new_task", "pkg.mod:Task", variations=0, success="done")
+    assert SUITES["panda"].tasks == tasks

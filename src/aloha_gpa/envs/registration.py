@@ -32,6 +32,14 @@ _ENTRY_POINTS = (
 )
 
 
+def register_panda_gym_env(task: str) -> str:
+    """Register the keyframe environment of a Panda task added at run time; returns its id."""
+    env_id = PANDA_GYM_IDS.setdefault(task, f"aloha_gpa/Panda-{camel_case(task)}-v0")
+    if env_id not in gymnasium.registry:
+        gymnasium.register(id=env_id, entry_point=_ENTRY_POINTS[1][1], kwargs={"task": task})
+    return env_id
+
+
 def register_gym_envs() -> None:
     """Register every task with gymnasium (idempotent)."""
     for ids, entry_point in _ENTRY_POINTS:

@@ -104,6 +104,12 @@ class _Suites(Mapping[str, Suite]):
     def __len__(self) -> int:
         return len(self._modules)
 
+    def replace(self, suite: Suite) -> None:
+        """Swap in a changed description of a known suite (one that gained a task)."""
+        if suite.name not in self._modules:
+            raise ValueError(f"suite: unknown suite {suite.name!r}; allowed: {list(self._modules)}")
+        self._loaded[suite.name] = suite
+
 
 SUITES: Mapping[str, Suite] = _Suites(SUITE_MODULES)
 """Every suite by name."""

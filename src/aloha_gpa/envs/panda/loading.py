@@ -8,22 +8,11 @@ from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
 from aloha_gpa.envs.config import EnvConfig
+from aloha_gpa.envs.panda import TASK_DEFINITIONS
 from aloha_gpa.envs.panda.constants import CONTROL_HZ, EPISODE_DURATION_S, PHYSICS_TIMESTEP
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.scene import robot_spec
 from aloha_gpa.envs.panda.task import PandaTask, TaskDefinition
-
-TASK_DEFINITIONS = {
-    "open_drawer": "aloha_gpa.envs.panda.tasks.open_drawer:OpenDrawer",
-    "slide_block_to_color_target": "aloha_gpa.envs.panda.tasks.slide_block:SlideBlockToColorTarget",
-    "push_buttons": "aloha_gpa.envs.panda.tasks.push_buttons:PushButtons",
-    "stack_blocks": "aloha_gpa.envs.panda.tasks.stack_blocks:StackBlocks",
-    "close_jar": "aloha_gpa.envs.panda.tasks.close_jar:CloseJar",
-    "meat_off_grill": "aloha_gpa.envs.panda.tasks.meat_off_grill:MeatOffGrill",
-    "turn_tap": "aloha_gpa.envs.panda.tasks.turn_tap:TurnTap",
-    "insert_onto_square_peg": "aloha_gpa.envs.panda.tasks.insert_peg:InsertOntoSquarePeg",
-}
-"""Task name -> ``module:class`` of its :class:`TaskDefinition` (one file per task)."""
 
 
 def task_definition(task: str) -> TaskDefinition:
