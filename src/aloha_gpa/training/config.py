@@ -2,7 +2,7 @@
 
 A preset fills every field; explicit overrides (CLI flags) win. Configurations round-trip
 through JSON (``to_dict`` / ``from_dict``) so a run folder says exactly how it was trained.
-Two policy families share ``TrainConfig``: the chunked-action policies of ALOHA (``model`` a
+Two policy families share ``TrainConfig``: the chunk policies of ALOHA (``model`` a
 ``PolicyConfig``, ``data`` one folder) and the keyframe policies of the Panda suite (``model`` a
 ``KeyframeConfig``, ``data`` task folders or their parent, ``tasks`` the tasks trained on).
 """
@@ -30,7 +30,7 @@ SCHEDULES = ("constant", "cosine")
 ALL_POLICY_NAMES = (*POLICY_NAMES, *KEYFRAME_POLICY_NAMES)
 DEFAULT_INPUT_SIZE = (120, 160)
 """What a chunk policy sees unless told otherwise: the ``cpu`` preset's frames."""
-"""The chunked-action policies (ALOHA) and the keyframe policies (Panda)."""
+"""The chunk policies (ALOHA) and the keyframe policies (Panda)."""
 
 _MODELS = {
     "paper": {"d_model": 512, "n_heads": 8, "dim_feedforward": 3200, "n_encoder_layers": 4,
@@ -101,7 +101,7 @@ class TrainConfig:
     """One policy training run.
 
     Attributes:
-        policy: one of ``act``, ``ram``, ``gpa_act``, ``gpa_ram`` (chunked actions, ALOHA) or
+        policy: one of ``act``, ``ram``, ``gpa_act``, ``gpa_ram`` (chunk policies, ALOHA) or
             ``rvt2``, ``c2f_ram`` (keyframes, Panda).
         data: folder of recorded episodes (with the ``manifest.json`` of ``aloha-gpa generate``);
             keyframe policies: a tuple of task folders or parents of task folders.

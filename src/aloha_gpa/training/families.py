@@ -1,4 +1,4 @@
-"""Policy families: what the one trainer needs to know about chunked-action and keyframe policies.
+"""Policy families: what the one trainer needs to know about chunk and keyframe policies.
 
 The trainer (optimiser, schedule, batch order, validation, checkpoints, resume, DDP) is shared;
 a family supplies the data description saved with a run, the train / validation datasets, and

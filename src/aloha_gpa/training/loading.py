@@ -40,10 +40,10 @@ def load_policy(
     Args:
         path: run folder or checkpoint folder.
         temporal_ensemble: ACT's temporal-ensembling coefficient m (``None``: the action queue);
-            chunked-action policies only.
+            chunk policies only.
         bf16: the inference precision (``None``: the run's where bf16 is native, else fp32).
         compile: predict chunks with the network compiled by ``torch.compile``
-            (``InferenceConfig.compile``); chunked-action policies only.
+            (``InferenceConfig.compile``); chunk policies only.
 
     Returns:
         (policy, info) where ``info`` holds ``family`` (``chunk`` or ``keyframe``), ``env`` (the
@@ -60,9 +60,7 @@ def load_policy(
         if temporal_ensemble is not None:
             raise ValueError(f"temporal_ensemble: {config.policy!r} predicts keyframes, not action chunks")
         if compile:
-            raise ValueError(
-                f"compile: applies to chunked-action policies; {config.policy!r} predicts keyframes"
-            )
+            raise ValueError(f"compile: applies to chunk policies; {config.policy!r} predicts keyframes")
         config.bf16 = config.bf16 if bf16 is None else bf16
     else:
         inference = config.model.inference

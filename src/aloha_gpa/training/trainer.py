@@ -1,6 +1,6 @@
 """``train``: one policy on its data, resumable, single-process or DDP under ``torchrun``.
 
-Both policy families train here (``training.families``: chunked-action policies on an ALOHA
+Both policy families train here (``training.families``: chunk policies on an ALOHA
 folder, keyframe policies on Panda task folders); the family supplies datasets and the policy.
 
 The run folder holds ``config.json`` (what was asked), ``metrics.jsonl`` (one line per logged

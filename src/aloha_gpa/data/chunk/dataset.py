@@ -18,7 +18,7 @@ from aloha_gpa.geometry import POSE_SIZE
 
 
 class DemoDataset(Dataset):
-    """Every step of every episode as a training item for chunked-action policies.
+    """Every step of every episode as a training item for chunk policies.
 
     An item is a dict: ``images`` (n_cameras, 3, h, w) uint8 (kept uint8 until the model),
     ``qpos`` (14,) float32 at step t, ``action`` (chunk_size, 14) float32 for steps

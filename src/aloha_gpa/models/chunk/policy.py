@@ -58,7 +58,7 @@ class InferenceConfig:
 
 
 class Policy(nn.Module):
-    """A chunked-action policy around an :class:`ACT` network (any encoder / fusion)."""
+    """A chunk policy around an :class:`ACT` network (any encoder / fusion)."""
 
     def __init__(self, name: str, network: ACT, normalizer: Normalizer, inference: InferenceConfig) -> None:
         super().__init__()

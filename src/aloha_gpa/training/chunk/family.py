@@ -24,7 +24,7 @@ from aloha_gpa.training.data import TrainingData
 
 
 class ChunkFamily:
-    """ALOHA's chunked-action policies."""
+    """ALOHA's chunk policies."""
 
     name = "chunk"
     loss_label = "loss (L1 + KL)"
