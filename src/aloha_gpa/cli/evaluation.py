@@ -66,6 +66,7 @@ def _add_chunk_options(parser: argparse.ArgumentParser, scope: FlagScope) -> Non
         owner=ALOHA_TASKS,
         type=int,
         dest="num_envs",
+        metavar="N",
         help="environments stepped in parallel, processes when > 1 (default: 1)",
     )
     scope.add(
