@@ -172,7 +172,7 @@ class ChunkCommands:
             seed=args.seed,
             keep_failures=args.keep_failures,
             compression=args.compression,
-            noise=args.noise or 0.0,
+            **({} if args.noise is None else {"noise": args.noise}),
         )
         manifest = generate(config)
         seeds = [e["seed"] for e in manifest["episodes"]]

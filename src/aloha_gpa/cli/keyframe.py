@@ -172,8 +172,8 @@ class KeyframeCommands:
             variations=variations,
             workers=args.workers,
             seed=args.seed,
-            image_every=args.image_every or 10,
             all_frames=args.all_frames,
+            **({} if args.image_every is None else {"image_every": args.image_every}),
             compression=args.compression,
         )
         manifest = generate_keyframes(config)

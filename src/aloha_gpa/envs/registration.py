@@ -26,9 +26,10 @@ GYM_IDS = {
 PANDA_GYM_IDS = {task: f"aloha_gpa/Panda-{camel_case(task)}-v0" for task in PANDA_TASKS}
 """gymnasium id per Panda task (the keyframe environment)."""
 
+KEYFRAME_ENTRY_POINT = "aloha_gpa.envs.panda.keyframe_env:KeyframeEnv"
 _ENTRY_POINTS = (
     (GYM_IDS, "aloha_gpa.envs.gym_env:SuiteGymEnv"),
-    (PANDA_GYM_IDS, "aloha_gpa.envs.panda.keyframe_env:KeyframeEnv"),
+    (PANDA_GYM_IDS, KEYFRAME_ENTRY_POINT),
 )
 
 
@@ -36,7 +37,7 @@ def register_panda_gym_env(task: str) -> str:
     """Register the keyframe environment of a Panda task added at run time; returns its id."""
     env_id = PANDA_GYM_IDS.setdefault(task, f"aloha_gpa/Panda-{camel_case(task)}-v0")
     if env_id not in gymnasium.registry:
-        gymnasium.register(id=env_id, entry_point=_ENTRY_POINTS[1][1], kwargs={"task": task})
+        gymnasium.register(id=env_id, entry_point=KEYFRAME_ENTRY_POINT, kwargs={"task": task})
     return env_id
 
 

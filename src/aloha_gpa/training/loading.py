@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from pathlib import Path
 from typing import Any
 
 from torch import nn
@@ -18,14 +19,20 @@ from aloha_gpa.training.checkpoint import (
     read_train_config,
     resolve_checkpoint,
 )
+from aloha_gpa.training.config import TrainConfig
 from aloha_gpa.training.families import family_of
+
+
+def _checkpoint_config(path: str | os.PathLike) -> tuple[Path, dict[str, Any], TrainConfig]:
+    """A run's or checkpoint's folder, its metadata and its training configuration."""
+    folder = resolve_checkpoint(path)
+    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
+    return folder, meta, read_train_config(folder / CONFIG_FILE, meta)
 
 
 def checkpoint_policy(path: str | os.PathLike) -> str:
     """The policy name a run or checkpoint folder holds, read from its config (nothing is loaded)."""
-    folder = resolve_checkpoint(path)
-    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
-    return read_train_config(folder / CONFIG_FILE, meta).policy
+    return _checkpoint_config(path)[2].policy
 
 
 def load_policy(
@@ -51,9 +58,7 @@ def load_policy(
         ``input_size`` (a chunk policy's frames), ``data`` (the data folder(s)), ``policy``, ``step``
         and ``checkpoint``; a keyframe policy's also ``tasks``.
     """
-    folder = resolve_checkpoint(path)
-    meta = read_metadata(folder / CONFIG_FILE, ("train", "recording", "step"))
-    config = read_train_config(folder / CONFIG_FILE, meta)
+    folder, meta, config = _checkpoint_config(path)
     family = family_of(config)
     bf16 = False if bf16 is None and not precision.native_bf16() else bf16  # emulated: slow
     if config.is_keyframe:

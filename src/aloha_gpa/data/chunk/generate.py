@@ -29,7 +29,6 @@ from aloha_gpa import envs
 from aloha_gpa.data import folders
 from aloha_gpa.data.chunk.episode import EpisodeInfo, EpisodeWriter, summarize_episode
 from aloha_gpa.data.chunk.grasps import grasp_events
-from aloha_gpa.data.folders import MANIFEST
 from aloha_gpa.data.hdf5 import EpisodeFormatError
 from aloha_gpa.data.workers import WorkerPool
 from aloha_gpa.envs import EnvConfig
@@ -299,7 +298,7 @@ def generate(config: GenerateConfig, *, show_progress: bool = True) -> dict:
                 bar.set_postfix(success=f"{sum(r.success for r in records.values())}/{len(records)}")
     ordered = [records[i] for i in sorted(records)]
     manifest = _manifest(config, chosen, tried, ordered, planned_s, time.perf_counter() - start)
-    write_json(config.out / MANIFEST, manifest)
+    write_json(config.out / folders.MANIFEST, manifest)
     return manifest
 
 

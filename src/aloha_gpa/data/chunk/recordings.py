@@ -15,7 +15,6 @@ from typing import Any
 
 from aloha_gpa.data import folders
 from aloha_gpa.data.chunk.episode import summarize_episode
-from aloha_gpa.data.folders import MANIFEST
 from aloha_gpa.data.hdf5 import EpisodeFormatError
 from aloha_gpa.envs import EnvConfig, RenderConfig
 
@@ -79,7 +78,7 @@ def read_recording(folder: str | os.PathLike, *, minimum: int = 2) -> Recording:
     if is_lerobot_folder(folder):
         return _lerobot_recording(folder, minimum)
     files = episode_files(folder, minimum=minimum)
-    path = folder / MANIFEST
+    path = folder / folders.MANIFEST
     if path.is_file():
         try:
             env = _env_from_manifest(json.loads(path.read_text()), path)
@@ -89,7 +88,7 @@ def read_recording(folder: str | os.PathLike, *, minimum: int = 2) -> Recording:
         summary = summarize_episode(files[0])
         if summary.info is None:
             raise EpisodeFormatError(
-                f"{files[0]}: no task metadata (an ACT file?) and no {MANIFEST} in {folder}"
+                f"{files[0]}: no task metadata (an ACT file?) and no {folders.MANIFEST} in {folder}"
             )
         info = summary.info
         env = EnvConfig(info.task, control_hz=info.control_hz, cameras=summary.cameras,

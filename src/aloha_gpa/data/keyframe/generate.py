@@ -23,7 +23,6 @@ from tqdm import tqdm
 
 from aloha_gpa import envs
 from aloha_gpa.data import folders
-from aloha_gpa.data.folders import MANIFEST
 from aloha_gpa.data.hdf5 import EpisodeFormatError
 from aloha_gpa.data.keyframe.episode import LOW_DIM, read_keyframe_episode, write_keyframe_episode
 from aloha_gpa.data.workers import WorkerPool
@@ -297,5 +296,5 @@ def generate_keyframes(config: KeyframeGenerateConfig, *, show_progress: bool = 
             name: metadata.version(name) for name in ("aloha-gpa", "mujoco", "dm-control", "numpy", "h5py")
         },
     }
-    write_json(config.out / MANIFEST, manifest)
+    write_json(config.out / folders.MANIFEST, manifest)
     return manifest
