@@ -50,7 +50,17 @@ from benchmarks.common import (
     trained_step,
 )
 
-TASKS = SUITES["panda"].tasks
+TASKS = (
+    "open_drawer",
+    "slide_block_to_color_target",
+    "push_buttons",
+    "stack_blocks",
+    "close_jar",
+    "meat_off_grill",
+    "turn_tap",
+    "insert_onto_square_peg",
+)
+"""The eight tasks of the committed comparison (``--tasks`` takes any of the suite's)."""
 POLICIES = ("rvt2", "c2f_ram", "c_ram", "gpa_rvt2", "gpa_c2f_ram")
 STAGES = ("data", "grasp", "train", "eval", "offline", "fps", "table")
 PROTOCOL = 2
@@ -320,7 +330,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--root", type=Path, required=True, help="folder for data, runs and evaluations")
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), help="Panda tasks (default: all eight)")
+    parser.add_argument(
+        "--tasks",
+        nargs="+",
+        default=list(TASKS),
+        choices=SUITES["panda"].tasks,
+        help="Panda tasks (default: the eight of the table)",
+    )
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
     parser.add_argument("--demos", type=int, default=20, help="demos per task (default: 20)")
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes per task (default: 50)")

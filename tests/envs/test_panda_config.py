@@ -71,7 +71,7 @@ def test_from_dict_without_variation_loads_as_none():
 
 
 def test_suite_registry_knows_the_panda_tasks():
-    """The panda suite: eight tasks, their variation counts, and suite_of finding them."""
+    """The panda suite: its tasks, their variation counts, and suite_of finding them."""
     panda = SUITES["panda"]
     assert panda.variation_count("push_buttons") == 50
     assert {task: panda.variation_count(task) for task in panda.tasks} == VARIATIONS

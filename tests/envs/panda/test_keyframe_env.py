@@ -57,8 +57,8 @@ def hold_action(observation) -> np.ndarray:
 
 
 def test_every_panda_task_has_a_camel_case_gym_id():
-    """Eight ids ``aloha_gpa/Panda-<CamelCase>-v0``, registered with the keyframe env's entry point."""
-    assert tuple(PANDA_GYM_IDS) == TASKS and len(TASKS) == 8
+    """One id ``aloha_gpa/Panda-<CamelCase>-v0`` per task, registered with the keyframe env's entry point."""
+    assert tuple(PANDA_GYM_IDS) == TASKS
     assert PANDA_GYM_IDS["meat_off_grill"] == ENV_ID
     assert PANDA_GYM_IDS["slide_block_to_color_target"] == "aloha_gpa/Panda-SlideBlockToColorTarget-v0"
     assert PANDA_GYM_IDS["insert_onto_square_peg"] == "aloha_gpa/Panda-InsertOntoSquarePeg-v0"

@@ -67,8 +67,9 @@ VARIATIONS = {
     "meat_off_grill": 2,
     "turn_tap": 2,
     "insert_onto_square_peg": 20,
+    "reach_and_drag": 20,
 }
-"""The eight tasks and their variation counts (RLBench's)."""
+"""The tasks and their variation counts (RLBench's)."""
 TASKS = tuple(VARIATIONS)
 SUCCESS = {
     "open_drawer": "the named drawer's slide joint moved over 0.15 m (RLBench's JointCondition)",
@@ -81,5 +82,6 @@ SUCCESS = {
     "meat_off_grill": "the named meat in the side region, and nothing grasped",
     "turn_tap": "the named handle's hinge turned over 1.57 rad either way (RLBench's JointCondition)",
     "insert_onto_square_peg": "the square ring around the target-colour peg, in its lower half, and released",
+    "reach_and_drag": "the cube's centre over the named colour's target square, on the table",
 }
 """Each task's success condition in words (for the README's table and the suite's stages)."""
