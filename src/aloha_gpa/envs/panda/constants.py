@@ -68,6 +68,7 @@ VARIATIONS = {
     "turn_tap": 2,
     "insert_onto_square_peg": 20,
     "reach_and_drag": 20,
+    "light_bulb_in": 20,
 }
 """The tasks and their variation counts (RLBench's)."""
 TASKS = tuple(VARIATIONS)
@@ -83,5 +84,6 @@ SUCCESS = {
     "turn_tap": "the named handle's hinge turned over 1.57 rad either way (RLBench's JointCondition)",
     "insert_onto_square_peg": "the square ring around the target-colour peg, in its lower half, and released",
     "reach_and_drag": "the cube's centre over the named colour's target square, on the table",
+    "light_bulb_in": "the named holder's bulb seated in the lamp's socket, and nothing grasped",
 }
 """Each task's success condition in words (for the README's table and the suite's stages)."""
