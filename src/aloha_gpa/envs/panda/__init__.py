@@ -1,4 +1,4 @@
-"""The Panda keyframe suite: a Franka Panda on a table, RLBench-like tasks (ten of its 18) in MuJoCo.
+"""The Panda keyframe suite: a Franka Panda on a table, RLBench-like tasks (eleven of its 18) in MuJoCo.
 
 This package's ``__init__`` only describes the suite (``SUITE``, plain values, and where each
 task's definition lives); the scene (built with ``MjSpec`` over the ``gymnasium-robotics`` Panda
@@ -22,6 +22,7 @@ TASK_DEFINITIONS = {
     "insert_onto_square_peg": "aloha_gpa.envs.panda.tasks.insert_peg:InsertOntoSquarePeg",
     "reach_and_drag": "aloha_gpa.envs.panda.tasks.reach_and_drag:ReachAndDrag",
     "light_bulb_in": "aloha_gpa.envs.panda.tasks.light_bulb_in:LightBulbIn",
+    "stack_cups": "aloha_gpa.envs.panda.tasks.stack_cups:StackCups",
 }
 """Task name -> ``module:class`` of its :class:`TaskDefinition` (one file per task)."""
 

@@ -69,6 +69,7 @@ VARIATIONS = {
     "insert_onto_square_peg": 20,
     "reach_and_drag": 20,
     "light_bulb_in": 20,
+    "stack_cups": 20,
 }
 """The tasks and their variation counts (RLBench's)."""
 TASKS = tuple(VARIATIONS)
@@ -85,5 +86,6 @@ SUCCESS = {
     "insert_onto_square_peg": "the square ring around the target-colour peg, in its lower half, and released",
     "reach_and_drag": "the cube's centre over the named colour's target square, on the table",
     "light_bulb_in": "the named holder's bulb seated in the lamp's socket, and nothing grasped",
+    "stack_cups": "the two other cups inside the named colour's cup, and nothing grasped",
 }
 """Each task's success condition in words (for the README's table and the suite's stages)."""
