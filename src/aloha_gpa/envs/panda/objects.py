@@ -46,12 +46,32 @@ def add_free_box(
     half_size: tuple[float, float, float],
     mass: float,
     rgba=(0.5, 0.5, 0.5, 1),
+    **geom_attributes,
 ) -> mujoco.MjsBody:
-    """A free-floating box body ``name`` with one geom ``name``; placed at reset."""
+    """A free-floating box body ``name`` with one geom ``name`` (``geom_attributes``, e.g.
+    ``friction`` and ``priority``, passed on to it); placed at reset."""
     body = spec.worldbody.add_body(name=name, pos=[0.0, 0.0, TABLE_TOP_Z + half_size[2]])
     body.add_freejoint(name=f"{name}_joint")
-    body.add_geom(name=name, type=BOX, size=list(half_size), mass=mass, rgba=list(rgba))
+    body.add_geom(name=name, type=BOX, size=list(half_size), mass=mass, rgba=list(rgba), **geom_attributes)
     return body
+
+
+def add_table_mark(
+    spec: mujoco.MjSpec, body: str, geom: str, half_size: tuple[float, float], rgba
+) -> mujoco.MjsBody:
+    """A fixed body ``body`` holding a flat, collision-free rectangle ``geom`` lying on the table
+    (a target square, a region marker); placed at reset."""
+    mark = spec.worldbody.add_body(name=body, pos=[0.2, 0.0, TABLE_TOP_Z])
+    mark.add_geom(
+        name=geom,
+        type=BOX,
+        size=[*half_size, 0.0005],
+        pos=[0, 0, 0.0005],
+        rgba=list(rgba),
+        contype=0,
+        conaffinity=0,
+    )
+    return mark
 
 
 def place_free_body(physics: PandaPhysics, name: str, position: np.ndarray, yaw: float = 0.0) -> None:

@@ -23,6 +23,7 @@ from aloha_gpa.envs.panda.motion import Waypoint
 from aloha_gpa.envs.panda.objects import (
     BOX,
     CAPSULE,
+    add_table_mark,
     bearing_from_base,
     half_turn_nearest,
     place_body,
@@ -70,16 +71,7 @@ class MeatOffGrill(TaskDefinition):
                 pos=[side * (GRILL_HALF[0] - 0.005), 0, 2 * GRILL_HALF[2] + 0.01],
                 rgba=[0.4] * 3 + [1],
             )
-        side = spec.worldbody.add_body(name="grill_side", pos=[0.25, -0.25, TABLE_TOP_Z])
-        side.add_geom(
-            name="grill_side_mark",
-            type=BOX,
-            size=[*SIDE_HALF, 0.0005],
-            pos=[0, 0, 0.0005],
-            rgba=[0.9, 0.9, 0.85, 1],
-            contype=0,
-            conaffinity=0,
-        )
+        add_table_mark(spec, "grill_side", "grill_side_mark", SIDE_HALF, (0.9, 0.9, 0.85, 1))
         chicken = spec.worldbody.add_body(name="chicken", pos=[0, 0, GRILL_TOP + CHICKEN_RADIUS])
         chicken.add_freejoint(name="chicken_joint")
         chicken.add_geom(

@@ -30,7 +30,8 @@ import numpy as np
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
 from aloha_gpa.envs.panda.objects import (
-    BOX,
+    add_free_box,
+    add_table_mark,
     bearing_from_base,
     half_turn_nearest,
     place_body,
@@ -77,42 +78,24 @@ CUBE_RGBA = (0.15, 0.15, 0.15, 1.0)
 STICK_RGBA = (0.55, 0.35, 0.2, 1.0)
 
 
-def _add_square(spec: mujoco.MjSpec, name: str) -> None:
-    body = spec.worldbody.add_body(name=name, pos=[0.2, 0.0, TABLE_TOP_Z])
-    body.add_geom(
-        name=name,
-        type=BOX,
-        size=[TARGET_HALF, TARGET_HALF, 0.0005],
-        pos=[0, 0, 0.0005],
-        rgba=[0.5, 0.5, 0.5, 1.0],
-        contype=0,
-        conaffinity=0,
-    )
-
-
 class ReachAndDrag(TaskDefinition):
     name = "reach_and_drag"
     variation_count = len(COLORS)
     success_variant = "the PerAct/RVT fork's: DetectedCondition(cube, success0), with three distractors"
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
-        _add_square(spec, "target")
-        for index in range(len(DISTRACTOR_OFFSETS)):
-            _add_square(spec, f"distractor{index}")
-        cube = spec.worldbody.add_body(name="cube", pos=[0.2, 0.0, TABLE_TOP_Z + CUBE_HALF])
-        cube.add_freejoint(name="cube_joint")
-        cube.add_geom(
-            name="cube",
-            type=BOX,
-            size=[CUBE_HALF] * 3,
-            mass=CUBE_MASS,
-            rgba=list(CUBE_RGBA),
+        for name in ["target"] + [f"distractor{index}" for index in range(len(DISTRACTOR_OFFSETS))]:
+            add_table_mark(spec, name, name, (TARGET_HALF, TARGET_HALF), (0.5, 0.5, 0.5, 1.0))
+        add_free_box(
+            spec,
+            "cube",
+            (CUBE_HALF,) * 3,
+            CUBE_MASS,
+            CUBE_RGBA,
             friction=[CUBE_FRICTION, 0.005, 0.0001],
             priority=1,
         )
-        stick = spec.worldbody.add_body(name="stick", pos=[0.3, 0.0, TABLE_TOP_Z + STICK_HALF[2]])
-        stick.add_freejoint(name="stick_joint")
-        stick.add_geom(name="stick", type=BOX, size=list(STICK_HALF), mass=STICK_MASS, rgba=list(STICK_RGBA))
+        add_free_box(spec, "stick", STICK_HALF, STICK_MASS, STICK_RGBA)
 
     def initialize(self, physics: PandaPhysics, random: np.random.RandomState, variation: int) -> None:
         self.colour = COLORS[variation][0]

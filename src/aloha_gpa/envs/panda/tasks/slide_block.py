@@ -39,7 +39,7 @@ import numpy as np
 
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
-from aloha_gpa.envs.panda.objects import BOX, place_body, place_free_body, rotate_z
+from aloha_gpa.envs.panda.objects import BOX, add_table_mark, place_body, place_free_body, rotate_z
 from aloha_gpa.envs.panda.physics import PandaPhysics
 from aloha_gpa.envs.panda.task import TaskDefinition, top_down_quaternion
 
@@ -93,15 +93,8 @@ class SlideBlockToColorTarget(TaskDefinition):
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
         for colour, rgb in TARGETS:
-            target = spec.worldbody.add_body(name=f"target_{colour}", pos=[0.2, 0.0, TABLE_TOP_Z])
-            target.add_geom(
-                name=f"target_{colour}",
-                type=BOX,
-                size=[TARGET_HALF, TARGET_HALF, 0.0005],
-                pos=[0, 0, 0.0005],
-                rgba=[*rgb, 1.0],
-                contype=0,
-                conaffinity=0,
+            add_table_mark(
+                spec, f"target_{colour}", f"target_{colour}", (TARGET_HALF, TARGET_HALF), (*rgb, 1.0)
             )
         block = spec.worldbody.add_body(name="block", pos=[0.1, 0.0, TABLE_TOP_Z + BLOCK_HALF])
         block.add_freejoint(name="block_joint")

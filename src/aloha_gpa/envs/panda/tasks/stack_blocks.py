@@ -34,8 +34,8 @@ import numpy as np
 from aloha_gpa.envs.panda.constants import TABLE_TOP_Z
 from aloha_gpa.envs.panda.motion import Waypoint
 from aloha_gpa.envs.panda.objects import (
-    BOX,
     add_free_box,
+    add_table_mark,
     place_body,
     place_free_body,
     rotate_z,
@@ -111,15 +111,8 @@ class StackBlocks(TaskDefinition):
     )
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
-        marker = spec.worldbody.add_body(name="stack_region", pos=[0.2, 0.0, TABLE_TOP_Z])
-        marker.add_geom(
-            name="stack_region_mark",
-            type=BOX,
-            size=[MARKER_HALF, MARKER_HALF, 0.0005],
-            pos=[0, 0, 0.0005],
-            rgba=[0.9, 0.9, 0.85, 1],
-            contype=0,
-            conaffinity=0,
+        add_table_mark(
+            spec, "stack_region", "stack_region_mark", (MARKER_HALF, MARKER_HALF), (0.9, 0.9, 0.85, 1)
         )
         for name in TARGETS + DISTRACTORS:
             add_free_box(spec, name, (BLOCK_HALF,) * 3, mass=0.05)
